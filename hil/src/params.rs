@@ -499,7 +499,7 @@ impl Params {
 }
 
 /// 1-based line and column (in characters) of a byte offset.
-fn line_column(text: &str, offset: usize) -> (usize, usize) {
+pub(crate) fn line_column(text: &str, offset: usize) -> (usize, usize) {
     // Back off to a character boundary so that a span inside a multi-byte character cannot panic.
     let mut end = offset.min(text.len());
     while !text.is_char_boundary(end) {
