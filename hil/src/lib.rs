@@ -26,6 +26,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod ahp;
 pub mod analysis;
 pub mod dynamics;
 pub mod energy;

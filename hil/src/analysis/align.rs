@@ -117,8 +117,11 @@ pub fn resample(trace: &Trace, grid_s: &[f64]) -> (usize, Vec<f64>) {
     let (Some(&first), Some(&last)) = (t.first(), t.last()) else {
         return (0, Vec::new());
     };
-    let start = grid_s.partition_point(|&g| g < first);
-    let end = grid_s.partition_point(|&g| g <= last);
+    // A grid point a rounding error outside the span still counts as inside (its value is the
+    // end sample's): a sub-tick lag of 1e-16 s must not cost the last sample.
+    let tolerance_s = 1e-9 * (last - first);
+    let start = grid_s.partition_point(|&g| g < first - tolerance_s);
+    let end = grid_s.partition_point(|&g| g <= last + tolerance_s);
     let mut out = Vec::with_capacity(end.saturating_sub(start));
     let mut j = 0;
     for &g in &grid_s[start..end.max(start)] {
@@ -316,19 +319,20 @@ pub fn peak_lag(correlation: &[f64], step_s: f64, wheel: &str) -> Result<LagEsti
             max_lag_s: 0.0,
         });
     };
-    if best == 0 || best + 1 == correlation.len() {
-        return Err(AnalysisError::LagAtLimit {
-            wheel: wheel.to_owned(),
-            lag_s: lag_at(best),
-            max_lag_s: max_lag as f64 * step_s,
-        });
-    }
+    // A weak peak first: at the edge or not, it is not to be trusted.
     if value < MIN_PEAK {
         return Err(AnalysisError::WeakPeak {
             wheel: wheel.to_owned(),
             peak: value,
             lag_s: lag_at(best),
             min_peak: MIN_PEAK,
+        });
+    }
+    if best == 0 || best + 1 == correlation.len() {
+        return Err(AnalysisError::LagAtLimit {
+            wheel: wheel.to_owned(),
+            lag_s: lag_at(best),
+            max_lag_s: max_lag as f64 * step_s,
         });
     }
     let last = correlation.len() - 1;

@@ -53,6 +53,13 @@ pub fn ranked_by_energy(runs: &[RunAnalysis]) -> Vec<usize> {
     order
 }
 
+/// `x` with `decimals` decimals, and without the sign of a value that rounds to zero
+/// (a lag of −1e-16 s is `0.000` ms, not `-0.000`).
+fn fixed(x: f64, decimals: usize) -> String {
+    let scale = 10f64.powi(decimals as i32);
+    format!("{:.*}", decimals, (x * scale).round() / scale + 0.0)
+}
+
 fn pass_fail(pass: bool) -> &'static str {
     if pass {
         "PASS"
@@ -79,7 +86,7 @@ pub fn render_markdown(runs: &[RunAnalysis]) -> String {
         let run = &runs[k];
         let _ = writeln!(
             md,
-            "| {} | [{}](#run-{}) | {:.3} | {:.3} | {:+.2} | {:.3} | {:.3} | {:.3} | {} |",
+            "| {} | [{}](#run-{}) | {:.3} | {:.3} | {:+.2} | {:.3} | {:.3} | {} | {} |",
             rank + 1,
             run.label,
             k + 1,
@@ -88,7 +95,7 @@ pub fn render_markdown(runs: &[RunAnalysis]) -> String {
             run.energy_rel_error_pct,
             run.mean_power_w.simulated,
             run.mean_power_w.measured,
-            1e3 * run.lag_s,
+            fixed(1e3 * run.lag_s, 3),
             pass_fail(run.pass),
         );
     }
@@ -99,8 +106,8 @@ pub fn render_markdown(runs: &[RunAnalysis]) -> String {
         let _ = writeln!(md, "## Run {}: {}\n", k + 1, run.label);
         let _ = writeln!(
             md,
-            "Overall lag {:.3} ms (positive: the measurement lags). Energy (absolute) simulated {:.3} J, measured {:.3} J, error {:+.2} %. Plot: [{svg}]({svg})\n",
-            1e3 * run.lag_s,
+            "Overall lag {} ms (positive: the measurement lags). Energy (absolute) simulated {:.3} J, measured {:.3} J, error {:+.2} %. Plot: [{svg}]({svg})\n",
+            fixed(1e3 * run.lag_s, 3),
             run.energy_j.simulated.absolute,
             run.energy_j.measured.absolute,
             run.energy_rel_error_pct,
@@ -118,9 +125,9 @@ pub fn render_markdown(runs: &[RunAnalysis]) -> String {
         for w in &run.wheels {
             let _ = writeln!(
                 md,
-                "| {} | {:.3} | {:+.2} | {:.2} | {:.4} | {:.4} | {:.3} | {:.3} |",
+                "| {} | {} | {:+.2} | {:.2} | {:.4} | {:.4} | {:.3} | {:.3} |",
                 w.name,
-                1e3 * w.lag_s,
+                fixed(1e3 * w.lag_s, 3),
                 w.mean_error_pct,
                 w.std_error_pct,
                 w.rmse_a,
