@@ -78,6 +78,31 @@ pub enum Error {
         /// Its first bytes, at most eight.
         first_bytes: Vec<u8>,
     },
+    /// A file of 0 bytes.
+    #[error("{path}: empty file (0 bytes), nothing to read or salvage")]
+    EmptyFile {
+        /// The file.
+        path: PathBuf,
+    },
+    /// A file shorter than the 8-byte MCAP magic.
+    #[error("{path}: {len} bytes, too short to be MCAP (the magic alone is 8)")]
+    TooShort {
+        /// The file.
+        path: PathBuf,
+        /// Its length in bytes.
+        len: u64,
+    },
+    /// A file that starts with the MCAP magic but holds no complete record after its header.
+    #[error(
+        "{path}: MCAP header only ({len} bytes, no complete record after it), nothing to \
+         salvage"
+    )]
+    HeaderOnly {
+        /// The file.
+        path: PathBuf,
+        /// Its length in bytes.
+        len: u64,
+    },
     /// A message that does not decode with its channel's schema.
     #[error("{path}: message {sequence} on {topic}: {reason}")]
     Decode {

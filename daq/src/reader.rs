@@ -259,17 +259,16 @@ pub(crate) fn scan<R: Read>(
             .with_record_length_limit(1 << 30),
     );
     let mut first_bytes: Vec<u8> = Vec::new();
+    let mut total = 0u64;
     let mut started = false;
     loop {
         let event = match reader.next_event() {
+            None if !started => return Err(start_error(path, first_bytes, total)),
             None => return Ok(End::Unfinished),
             Some(Ok(ev)) => ev,
             Some(Err(e)) => {
                 if !started {
-                    return Err(Error::NotMcap {
-                        path: path.to_path_buf(),
-                        first_bytes,
-                    });
+                    return Err(start_error(path, first_bytes, total));
                 }
                 return Ok(End::Truncated(e.to_string()));
             }
@@ -278,6 +277,7 @@ pub(crate) fn scan<R: Read>(
             LinearReadEvent::ReadRequest(n) => {
                 let buf = reader.insert(n);
                 let got = read_some(&mut input, buf).map_err(|e| Error::io(path, e))?;
+                total += got as u64;
                 if first_bytes.len() < 8 {
                     let take = (8 - first_bytes.len()).min(got);
                     first_bytes.extend_from_slice(&buf[..take]);
@@ -291,6 +291,18 @@ pub(crate) fn scan<R: Read>(
                 Err(e) => return Ok(End::Truncated(e.to_string())),
             },
         }
+    }
+}
+
+/// Why a stream that never reached its header record is refused: empty, shorter than the
+/// magic, not MCAP (with its first bytes), or the magic with its header record cut off.
+fn start_error(path: &Path, first_bytes: Vec<u8>, total: u64) -> Error {
+    let path = path.to_path_buf();
+    match total {
+        0 => Error::EmptyFile { path },
+        1..8 => Error::TooShort { path, len: total },
+        _ if first_bytes != mcap::MAGIC => Error::NotMcap { path, first_bytes },
+        _ => Error::HeaderOnly { path, len: total },
     }
 }
 

@@ -270,7 +270,7 @@ fn full_disk_stops_with_a_clear_error_and_a_finished_file() {
 /// header, always yields a prefix of the original samples, and yields more the later the cut.
 #[test]
 fn recovery_of_every_cut_point_gives_a_growing_prefix() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = scratch();
     let full = dir.path().join("full.mcap");
     let clock = Clock::virtual_clock();
     let mut sched = Scheduler::new(clock.clone(), PERIOD, SchedulerOptions::default()).unwrap();
@@ -308,7 +308,9 @@ fn recovery_of_every_cut_point_gives_a_growing_prefix() {
                 last_count = n;
                 distinct.insert(n);
             }
-            Err(Error::NotMcap { .. }) => assert!(cut < 8 + 9, "cut {cut} refused"),
+            Err(Error::EmptyFile { .. }) => assert_eq!(cut, 0),
+            Err(Error::TooShort { len, .. }) => assert!(len < 8 && len == cut as u64),
+            Err(Error::HeaderOnly { .. }) => assert!(distinct.is_empty(), "cut {cut} refused"),
             Err(e) => panic!("cut {cut}: {e}"),
         }
     }
@@ -316,4 +318,345 @@ fn recovery_of_every_cut_point_gives_a_growing_prefix() {
     // file has ~40 chunks, one per 250 ms).
     assert_eq!(last_count, 8000);
     assert!(distinct.len() > 30, "{distinct:?}");
+}
+
+/// A scratch folder for the tests that recover hundreds of cuts: in /dev/shm when there is one,
+/// since each recovery ends with an fsync that a loaded disk makes slow.
+fn scratch() -> tempfile::TempDir {
+    let shm = Path::new("/dev/shm");
+    if shm.is_dir() {
+        if let Ok(dir) = tempfile::tempdir_in(shm) {
+            return dir;
+        }
+    }
+    tempfile::tempdir().unwrap()
+}
+
+/// The offset just past the file's header record: cuts before it hold nothing to salvage.
+fn n_header(bytes: &[u8]) -> usize {
+    let len = u64::from_le_bytes(bytes[9..17].try_into().unwrap()) as usize;
+    8 + 9 + len
+}
+
+/// A finished multi-chunk recording: `ticks` ticks of 4 wheels, flushed every 250 ms.
+fn recorded(path: &Path, ticks: u64) -> Vec<u8> {
+    let clock = Clock::virtual_clock();
+    let mut sched = Scheduler::new(clock.clone(), PERIOD, SchedulerOptions::default()).unwrap();
+    let mut rec = Recorder::create(path, &clock, options()).unwrap();
+    for _ in 0..ticks {
+        let t = sched.wait_next();
+        for wheel in 0..WHEELS {
+            rec.write(&sample(wheel, t.index, clock.now())).unwrap();
+        }
+    }
+    rec.finish().unwrap();
+    std::fs::read(path).unwrap()
+}
+
+/// The example recording in `recordings/`.
+fn example() -> Vec<u8> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../recordings/mock-diff2-2s.mcap");
+    std::fs::read(path).unwrap()
+}
+
+/// Messages in a finished file, read by the `mcap` crate (every one must read), and checked
+/// against its summary's statistics.
+fn crate_reads(bytes: &[u8]) -> u64 {
+    let mut n = 0;
+    for m in mcap::MessageStream::new(bytes).unwrap() {
+        m.unwrap();
+        n += 1;
+    }
+    let summary = mcap::Summary::read(bytes).unwrap().unwrap();
+    assert_eq!(summary.stats.unwrap().message_count, n);
+    n
+}
+
+/// Write `bytes` as `name` in `dir` and recover it beside; the report or error, and the output's
+/// path.
+fn recover_bytes(
+    dir: &Path,
+    name: &str,
+    bytes: &[u8],
+) -> (Result<recover::RecoverReport, Error>, PathBuf) {
+    let input = dir.join(format!("{name}.mcap"));
+    std::fs::write(&input, bytes).unwrap();
+    let out = dir.join(format!("{name}.out.mcap"));
+    (recover::recover(&input, Some(&out)), out)
+}
+
+/// Each chunk's start offset and message count, from the finished file's own index.
+fn chunks_of(bytes: &[u8]) -> Vec<(u64, u64)> {
+    let summary = mcap::Summary::read(bytes).unwrap().unwrap();
+    summary
+        .chunk_indexes
+        .iter()
+        .map(|c| {
+            (
+                c.chunk_start_offset,
+                summary.stream_chunk(bytes, c).unwrap().count() as u64,
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn a_file_cut_short_of_its_footer_is_not_called_finished() {
+    let dir = scratch();
+    let bytes = example();
+    let total = crate_reads(&bytes);
+    for cut in 1..=821 {
+        let (got, out) = recover_bytes(
+            dir.path(),
+            &format!("cut{cut}"),
+            &bytes[..bytes.len() - cut],
+        );
+        let report = got.unwrap_or_else(|e| panic!("cut {cut}: {e}"));
+        assert_ne!(report.input_end, End::Finished, "cut {cut}");
+        assert!(!recover::is_finished(&dir.path().join(format!("cut{cut}.mcap"))).unwrap());
+        // The data section is whole until the cut reaches into it.
+        let n = crate_reads(&std::fs::read(&out).unwrap());
+        assert_eq!(n, report.messages);
+        assert!(n <= total);
+    }
+    // Cutting only the summary keeps every message.
+    let (got, _) = recover_bytes(dir.path(), "footer", &bytes[..bytes.len() - 8]);
+    assert_eq!(got.unwrap().messages, total);
+    // The whole file is finished.
+    let (got, _) = recover_bytes(dir.path(), "whole", &bytes);
+    assert_eq!(got.unwrap().input_end, End::Finished);
+}
+
+#[test]
+fn a_file_cut_before_its_first_record_is_refused_with_what_it_is() {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = example();
+    for cut in 0..n_header(&bytes) + 1 {
+        let (got, out) = recover_bytes(dir.path(), &format!("cut{cut}"), &bytes[..cut]);
+        let err = got.unwrap_err();
+        let text = err.to_string();
+        match cut {
+            0 => assert!(matches!(err, Error::EmptyFile { .. }) && text.contains("empty file")),
+            1..8 => assert!(
+                matches!(err, Error::TooShort { len, .. } if len == cut as u64)
+                    && text.contains(&format!("{cut} bytes, too short to be MCAP")),
+                "{text}"
+            ),
+            _ => assert!(
+                matches!(err, Error::HeaderOnly { .. })
+                    && text.contains("MCAP header only")
+                    && text.contains("nothing to salvage"),
+                "cut {cut}: {text}"
+            ),
+        }
+        // No empty "recovered" file is left behind.
+        assert!(!out.exists(), "cut {cut}");
+    }
+    // Not MCAP at all: said so, with the first bytes.
+    let (got, _) = recover_bytes(dir.path(), "text", b"Carrots and other things");
+    let text = got.unwrap_err().to_string();
+    assert!(
+        text.contains("not an MCAP file") && text.contains("43, 61, 72"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_corrupt_chunk_in_the_middle_is_skipped_and_the_salvage_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = recorded(&dir.path().join("full.mcap"), 2000);
+    let total = crate_reads(&bytes);
+    let chunks = chunks_of(&bytes);
+    assert!(chunks.len() > 30, "{}", chunks.len());
+    let mid = chunks.len() / 2;
+    let (start, in_mid) = chunks[mid];
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let index = &summary.chunk_indexes[mid];
+
+    // One byte in the middle of the chunk's compressed data.
+    let mut damaged = bytes.clone();
+    let at = (index.compressed_data_offset().unwrap() + index.compressed_size / 2) as usize;
+    damaged[at] ^= 0x5a;
+    let (got, out) = recover_bytes(dir.path(), "byte", &damaged);
+    let report = got.unwrap();
+    assert_eq!(report.messages, total - in_mid);
+    assert_eq!(crate_reads(&std::fs::read(&out).unwrap()), total - in_mid);
+    assert_eq!(report.skipped.len(), 1, "{:?}", report.skipped);
+    let s = &report.skipped[0];
+    assert_eq!((s.offset, s.chunks, s.messages), (start, 1, in_mid));
+    assert_eq!(report.lost_messages(), in_mid);
+    // The messages before and after the damaged chunk are the original ones, in order.
+    let original = reader::read(dir.path().join("full.mcap")).unwrap().samples;
+    let got = reader::read(&out).unwrap().samples;
+    let first = chunks[..mid].iter().map(|c| c.1 as usize).sum::<usize>();
+    assert!(got[..first] == original[..first]);
+    assert!(got[first..] == original[first + in_mid as usize..]);
+
+    // The chunk's length field itself damaged: the walk finds the next chunk by scanning.
+    let mut damaged = bytes.clone();
+    damaged[start as usize + 1..start as usize + 9].copy_from_slice(&[0xee; 8]);
+    let (got, out) = recover_bytes(dir.path(), "frame", &damaged);
+    let report = got.unwrap();
+    assert_eq!(report.messages, total - in_mid);
+    assert_eq!(crate_reads(&std::fs::read(&out).unwrap()), total - in_mid);
+    assert_eq!(report.skipped.len(), 1, "{:?}", report.skipped);
+    assert_eq!(report.skipped[0].offset, start);
+    assert_eq!(
+        report.skipped[0].offset + report.skipped[0].bytes,
+        chunks[mid + 1].0
+    );
+    // The summary is intact, so the loss is known exactly.
+    assert_eq!(report.lost_messages(), in_mid);
+
+    // And in a file that was also cut (no summary): the same, counted from the message indexes.
+    let mut damaged = bytes[..chunks[mid + 3].0 as usize + 100].to_vec();
+    damaged[at] ^= 0x5a;
+    let (got, _) = recover_bytes(dir.path(), "cut", &damaged);
+    let report = got.unwrap();
+    let kept: u64 = chunks[..mid + 3].iter().map(|c| c.1).sum::<u64>() - in_mid;
+    assert_eq!(report.messages, kept);
+    assert_eq!(report.skipped[0].messages, in_mid);
+    assert!(
+        matches!(report.input_end, End::Truncated(_)),
+        "{:?}",
+        report.input_end
+    );
+}
+
+/// Cut points: every byte of the first 64 and of the last 1 KiB, every 1 KiB in between.
+fn sampled_cuts(len: usize) -> Vec<usize> {
+    let mut cuts: Vec<usize> = (0..64.min(len)).collect();
+    cuts.extend((64..len).step_by(1024));
+    cuts.extend(len.saturating_sub(1024).max(64)..=len);
+    cuts.sort_unstable();
+    cuts.dedup();
+    cuts
+}
+
+/// Recover every sampled cut of `bytes`: never a panic; a typed refusal or a finished file the
+/// `mcap` crate reads fully; never fewer messages for a longer cut. The recovered files, for
+/// the Python reader.
+fn check_cuts(dir: &Path, name: &str, bytes: &[u8]) -> Vec<(PathBuf, u64)> {
+    let mut last = 0;
+    let mut outs = Vec::new();
+    for cut in sampled_cuts(bytes.len()) {
+        let (got, out) = recover_bytes(dir, &format!("{name}-{cut}"), &bytes[..cut]);
+        match got {
+            Ok(report) => {
+                let n = crate_reads(&std::fs::read(&out).unwrap());
+                assert_eq!(n, report.messages, "cut {cut}");
+                assert!(
+                    n >= last,
+                    "cut {cut}: {n} messages < {last} of a shorter cut"
+                );
+                last = n;
+                outs.push((out, n));
+            }
+            // Refused only while the cut holds nothing but the header (the next record cut).
+            Err(Error::EmptyFile { .. } | Error::TooShort { .. } | Error::HeaderOnly { .. }) => {
+                assert!(
+                    outs.is_empty(),
+                    "cut {cut} refused after a longer one was not"
+                );
+                assert!(!out.exists());
+            }
+            Err(e) => panic!("cut {cut}: {e}"),
+        }
+    }
+    assert_eq!(last, crate_reads(bytes));
+    outs
+}
+
+#[test]
+fn recovery_of_sampled_cuts_never_panics_and_never_loses_more_for_a_longer_cut() {
+    let dir = scratch();
+    let mut outs = check_cuts(dir.path(), "example", &example());
+    let fresh = recorded(&dir.path().join("fresh.mcap"), 1000);
+    outs.extend(check_cuts(dir.path(), "fresh", &fresh));
+
+    // The independent Python reader reads every recovered file, with the same counts.
+    if !common::python_has("mcap.reader") {
+        return;
+    }
+    let list = dir.path().join("list.txt");
+    let lines: Vec<String> = outs
+        .iter()
+        .map(|(p, n)| format!("{} {n}", p.display()))
+        .collect();
+    std::fs::write(&list, lines.join("\n")).unwrap();
+    let bad = common::run_python(
+        "import sys\nfrom mcap.reader import make_reader\n\
+         for line in open(sys.argv[1]).read().splitlines():\n\
+         \x20   path, n = line.rsplit(' ', 1)\n\
+         \x20   with open(path, 'rb') as f:\n\
+         \x20       r = make_reader(f)\n\
+         \x20       got = sum(1 for _ in r.iter_messages())\n\
+         \x20       s = r.get_summary()\n\
+         \x20   if got != int(n) or s is None or s.statistics.message_count != got:\n\
+         \x20       print(path, got, n)",
+        &list,
+    );
+    assert_eq!(bad.trim(), "", "files the Python reader reads differently");
+}
+
+#[test]
+fn a_path_named_in_a_recordings_metadata_is_never_opened() {
+    let dir = tempfile::tempdir().unwrap();
+    // A FIFO: opening it would block until a writer comes, so a salvage that followed the
+    // path would hang here instead of finishing.
+    let fifo = dir.path().join("fifo");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: mkfifo with a valid NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    let missing = dir.path().join("never-created");
+    let path = dir.path().join("named.mcap");
+    {
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(&path).unwrap(),
+        ))
+        .unwrap();
+        let named = [
+            ("config".to_string(), fifo.display().to_string()),
+            ("calibration".to_string(), missing.display().to_string()),
+            ("up".to_string(), "../../../../etc/shadow".to_string()),
+        ];
+        w.write_metadata(&mcap::records::Metadata {
+            name: "rig".into(),
+            metadata: named.into_iter().collect(),
+        })
+        .unwrap();
+        let ch = w
+            .add_channel(0, fifo.to_str().unwrap(), "json", &Default::default())
+            .unwrap();
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: 0,
+                log_time: 1,
+                publish_time: 1,
+            },
+            b"{}",
+        )
+        .unwrap();
+        w.attach(&mcap::Attachment {
+            log_time: 1,
+            create_time: 1,
+            name: missing.display().to_string(),
+            media_type: "text/plain".into(),
+            data: std::borrow::Cow::Borrowed(b"x"),
+        })
+        .unwrap();
+        w.finish().unwrap();
+    }
+    // Cut off the summary, so the salvage walks the data.
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() - 8]).unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let input = path.clone();
+    std::thread::spawn(move || tx.send(recover::recover(&input, None).map(|r| r.messages)));
+    let got = rx
+        .recv_timeout(Duration::from_secs(30))
+        .expect("recover hung: it opened a path named in the recording");
+    assert_eq!(got.unwrap(), 1);
+    assert!(!missing.exists());
 }

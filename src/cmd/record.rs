@@ -1,12 +1,12 @@
 //! `rig record`: the headless recording daemon.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
 use rig_daq::config::{check_rotate_bytes, check_rotate_every, RigConfig};
-use rig_daq::daemon::{self, RecordOptions, SignalGuard, StopFlag};
+use rig_daq::daemon::{self, DaemonError, RecordOptions, SignalGuard, StopFlag};
 
 /// Arguments of `rig record`.
 #[derive(Debug, Clone, PartialEq, Eq, clap::Args)]
@@ -61,6 +61,9 @@ fn number_and_unit<'a>(s: &'a str, what: &str, try_: &str) -> Result<(f64, &'a s
     Ok((value, unit.trim()))
 }
 
+/// The longest `--duration` (and `--rotate-every`) accepted: 10⁹ s, about 31 years.
+const MAX_DURATION_S: f64 = 1e9;
+
 /// Parse `500ms`, `60s`, `2m`, `1h`, `1.5s` or a bare number of seconds.
 pub fn parse_duration(s: &str) -> Result<Duration, String> {
     let s = s.trim();
@@ -78,8 +81,14 @@ pub fn parse_duration(s: &str) -> Result<Duration, String> {
         }
     };
     let secs = value * scale;
-    if !(secs.is_finite() && secs > 0.0 && secs < 1e9) {
+    if !(secs.is_finite() && secs > 0.0) {
         return Err(format!("`{s}` must be a positive duration"));
+    }
+    if secs >= MAX_DURATION_S {
+        return Err(format!(
+            "`{s}` is too long: at most {} h",
+            (MAX_DURATION_S / 3600.0).floor()
+        ));
     }
     Ok(Duration::from_secs_f64(secs))
 }
@@ -114,11 +123,45 @@ pub fn parse_rotate_every(s: &str) -> Result<Duration, String> {
     check_rotate_every(d.as_secs_f64()).map_err(|e| format!("`{}`: {e}", s.trim()))
 }
 
+/// The daemon's error, with what to do about it when the cause is the output folder: a path
+/// in it that is a file, or a folder we may not write in.
+fn with_hint(err: DaemonError, out_dir: &Path) -> anyhow::Error {
+    let io = match &err {
+        DaemonError::OutputDir { error, .. } => Some(error),
+        DaemonError::Recorder(rig_daq::error::Error::Io { source, .. }) => Some(source),
+        _ => None,
+    };
+    match io.map(std::io::Error::kind) {
+        Some(std::io::ErrorKind::PermissionDenied) => anyhow::Error::new(err).context(format!(
+            "cannot write in {dir}: permission denied (choose another --out, or check its \
+             owner with ls -ld {dir})",
+            dir = out_dir.display()
+        )),
+        Some(std::io::ErrorKind::AlreadyExists | std::io::ErrorKind::NotADirectory) => {
+            anyhow::Error::new(err).context(format!(
+                "{} (or a folder above it) is a file, not a folder: give --out a folder",
+                out_dir.display()
+            ))
+        }
+        _ => err.into(),
+    }
+}
+
 /// Run `rig record`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // First: a file-size limit must end the recording with an error, not kill it (SIGXFSZ).
     daemon::ignore_file_size_signal().context("cannot ignore SIGXFSZ")?;
     let config = RigConfig::load(&args.config)?;
+    let out_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| config.output_dir.clone());
+    if out_dir.exists() && !out_dir.is_dir() {
+        anyhow::bail!(
+            "{} is a file, not a folder: give --out a folder",
+            out_dir.display()
+        );
+    }
     let stop = StopFlag::new();
     // Installed before any device is opened: a SIGTERM from now on finishes cleanly.
     let _signals = SignalGuard::install(stop.clone()).context("cannot install signal handlers")?;
@@ -141,14 +184,26 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             rotate_every: args.rotate_every,
             ..RecordOptions::default()
         },
-    )?;
+    )
+    .map_err(|e| with_hint(e, &out_dir))?;
     for r in &summary.recovered {
-        println!(
-            "recovered an unfinished recording: {} ({} messages; original kept as {})",
-            r.recovered.display(),
-            r.messages,
-            r.unfinished.display()
-        );
+        match (&r.recovered, &r.damaged) {
+            (Some(recovered), _) => println!(
+                "recovered an unfinished recording: {} ({} messages{}; original kept as {})",
+                recovered.display(),
+                r.messages,
+                match r.skipped {
+                    0 => String::new(),
+                    n => format!(", {n} damaged stretches skipped"),
+                },
+                r.unfinished.display()
+            ),
+            (None, why) => println!(
+                "moved a damaged recording aside: {} ({}); nothing could be salvaged",
+                r.unfinished.display(),
+                why.as_deref().unwrap_or("unreadable")
+            ),
+        }
     }
     println!("{summary}");
     Ok(ExitCode::SUCCESS)
@@ -171,6 +226,40 @@ mod tests {
         assert!(parse_duration("10 parsecs")
             .unwrap_err()
             .contains("unknown unit"));
+    }
+
+    #[test]
+    fn an_overlong_duration_says_too_long_not_not_positive() {
+        let err = parse_duration("99999999999h").unwrap_err();
+        assert_eq!(err, "`99999999999h` is too long: at most 277777 h");
+        assert!(parse_duration("277777h").is_ok());
+        assert!(parse_duration("1e400").is_err());
+    }
+
+    #[test]
+    fn output_folder_errors_get_a_hint() {
+        let dir = Path::new("/data/rig");
+        let denied = DaemonError::Recorder(rig_daq::error::Error::Io {
+            path: dir.join("rig-1.mcap"),
+            source: std::io::ErrorKind::PermissionDenied.into(),
+        });
+        let text = format!("{:#}", with_hint(denied, dir));
+        assert!(
+            text.starts_with(
+                "cannot write in /data/rig: permission denied (choose another --out, or check \
+                 its owner with ls -ld /data/rig)"
+            ),
+            "{text}"
+        );
+        let exists = DaemonError::OutputDir {
+            path: dir.into(),
+            error: std::io::ErrorKind::AlreadyExists.into(),
+        };
+        let text = format!("{:#}", with_hint(exists, dir));
+        assert!(
+            text.contains("is a file, not a folder: give --out a folder"),
+            "{text}"
+        );
     }
 
     #[test]

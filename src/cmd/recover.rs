@@ -1,6 +1,6 @@
 //! `rig recover`: rewrite what is complete in an unfinished recording into a finished file.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
@@ -11,17 +11,27 @@ use rig_daq::reader::End;
 pub struct Args {
     /// The unfinished (or damaged) MCAP file; it is only read.
     pub file: PathBuf,
-    /// Where to write the finished file [default: FILE with `.recovered.mcap`].
+    /// Where to write the finished file, or a folder to write it in [default: FILE with
+    /// `.recovered.mcap`].
     #[arg(short, long)]
     pub output: Option<PathBuf>,
 }
 
 /// Run `rig recover`.
+///
+/// Exits non-zero, writing nothing, for a file with nothing to salvage (empty, shorter than the
+/// MCAP magic, not MCAP, or the header alone).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let output = args
-        .output
-        .clone()
-        .unwrap_or_else(|| rig_daq::recover::default_output(&args.file));
+    let output = match &args.output {
+        // A folder: the default name, in it.
+        Some(dir) if dir.is_dir() => dir.join(
+            rig_daq::recover::default_output(&args.file)
+                .file_name()
+                .unwrap_or_else(|| "recording.recovered.mcap".as_ref()),
+        ),
+        Some(file) => file.clone(),
+        None => rig_daq::recover::default_output(&args.file),
+    };
     if output.exists() {
         // recover never overwrites: the existing file may be the only good copy.
         anyhow::bail!(
@@ -29,7 +39,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             output.display()
         );
     }
-    let report = rig_daq::recover::recover(&args.file, args.output.as_deref())
+    let report = rig_daq::recover::recover(&args.file, Some(&output))
+        .map_err(|e| with_hint(e, &output))
         .with_context(|| format!("recovering {}", args.file.display()))?;
     let how = match &report.input_end {
         End::Finished => "the input was already finished".to_string(),
@@ -43,7 +54,49 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         report.metadata,
         report.attachments
     );
+    for s in &report.skipped {
+        println!(
+            "skipped {} damaged bytes at byte {}: {} (chunks lost: {}, messages lost: {})",
+            s.bytes, s.offset, s.reason, s.chunks, s.messages
+        );
+    }
+    if report.orphaned > 0 {
+        println!(
+            "dropped {} messages whose channel was in a damaged stretch",
+            report.orphaned
+        );
+    }
+    if !report.skipped.is_empty() {
+        match report.expected_messages {
+            Some(n) => println!(
+                "lost {} of the {n} messages the input's summary counts",
+                report.lost_messages()
+            ),
+            None => println!("lost at least {} messages", report.lost_messages()),
+        }
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The library's error, with what to do when the output cannot be written for lack of rights.
+fn with_hint(err: rig_daq::error::Error, output: &Path) -> anyhow::Error {
+    let denied = matches!(
+        &err,
+        rig_daq::error::Error::Io { path, source }
+            if path == output && source.kind() == std::io::ErrorKind::PermissionDenied
+    );
+    if !denied {
+        return err.into();
+    }
+    let dir = output
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    anyhow::Error::new(err).context(format!(
+        "cannot write in {dir}: permission denied (choose another -o, or check its owner with \
+         ls -ld {dir})",
+        dir = dir.display()
+    ))
 }
 
 #[cfg(test)]
@@ -112,5 +165,34 @@ mod tests {
         assert_eq!(r.samples.len() % 50, 0);
         let err = run(args()).unwrap_err();
         assert!(format!("{err:#}").contains("exists"), "{err:#}");
+    }
+
+    #[test]
+    fn a_file_with_nothing_to_salvage_fails_and_writes_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("empty.mcap");
+        std::fs::write(&path, b"").unwrap();
+        let args = Args {
+            file: path.clone(),
+            output: None,
+        };
+        let err = run(args).unwrap_err();
+        assert!(format!("{err:#}").contains("empty file"), "{err:#}");
+        assert!(!dir.path().join("empty.recovered.mcap").exists());
+    }
+
+    #[test]
+    fn a_permission_denied_output_gets_a_hint() {
+        let out = Path::new("/ro/run.recovered.mcap");
+        let err = rig_daq::error::Error::Io {
+            path: out.into(),
+            source: std::io::ErrorKind::PermissionDenied.into(),
+        };
+        let text = format!("{:#}", with_hint(err, out));
+        assert!(
+            text.starts_with("cannot write in /ro: permission denied (choose another -o"),
+            "{text}"
+        );
+        assert!(text.contains("ls -ld /ro"), "{text}");
     }
 }

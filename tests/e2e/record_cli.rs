@@ -282,3 +282,63 @@ fn a_drift_with_too_few_syncs_is_not_shown_as_zero() {
         assert!((d - 40.0).abs() < 1.0, "{long}");
     }
 }
+
+#[test]
+fn a_damaged_file_in_the_output_folder_is_moved_aside_and_the_recording_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let example = std::fs::read(repo("recordings/mock-diff2-2s.mcap")).unwrap();
+    // Cut within its first record: the magic and nothing to salvage.
+    std::fs::write(dir.path().join("a-damaged.mcap"), &example[..30]).unwrap();
+    // Cut in the middle, as SIGKILL would: salvaged as before.
+    std::fs::write(
+        dir.path().join("b-killed.mcap"),
+        &example[..example.len() / 2],
+    )
+    .unwrap();
+    let out = run(record(dir.path()).args(["--virtual-time", "--duration", "1s"]));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let damaged = dir.path().join("a-damaged.mcap.damaged");
+    assert!(
+        stdout.contains(&format!(
+            "moved a damaged recording aside: {}",
+            damaged.display()
+        )) && stdout.contains("MCAP header only"),
+        "{stdout}"
+    );
+    assert!(stderr.contains("moved it aside"), "{stderr}");
+    assert!(damaged.exists());
+    assert!(!dir.path().join("a-damaged.mcap").exists());
+    assert!(
+        stdout.contains("recovered an unfinished recording: "),
+        "{stdout}"
+    );
+    let recovered = reader::read(dir.path().join("b-killed.recovered.mcap")).unwrap();
+    assert_eq!(recovered.end, End::Finished);
+    assert!(!recovered.samples.is_empty());
+    // And the new recording itself.
+    let (samples, file) = parse_summary(&stdout);
+    let rec = reader::read(&file).unwrap();
+    assert_eq!(rec.end, End::Finished);
+    assert_eq!(rec.samples.len() as u64, samples);
+}
+
+#[test]
+fn out_naming_a_file_says_give_out_a_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("not-a-folder");
+    std::fs::write(&file, b"x").unwrap();
+    let out = record(&file)
+        .args(["--virtual-time", "--duration", "1s"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains(&format!(
+            "{} is a file, not a folder: give --out a folder",
+            file.display()
+        )),
+        "{stderr}"
+    );
+}

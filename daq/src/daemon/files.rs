@@ -1,24 +1,29 @@
 //! The output folder: names of new recordings, and salvaging the unfinished ones a killed
 //! recording left behind.
 
-use std::io::{Read, Seek, SeekFrom};
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use super::DaemonError;
 
 /// The 8 bytes that open and close every MCAP file.
-const MCAP_MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+const MCAP_MAGIC: &[u8] = mcap::MAGIC;
 
-/// A salvaged file.
+/// An unfinished file found in the output folder, and what became of it.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Recovered {
-    /// The unfinished file, renamed to `<name>.mcap.unfinished` (kept, never deleted).
+    /// The unfinished file, renamed to `<name>.mcap.unfinished` (kept, never deleted), or to
+    /// `<name>.mcap.damaged` when nothing could be salvaged from it.
     pub unfinished: PathBuf,
-    /// The complete file written from it.
-    pub recovered: PathBuf,
+    /// The complete file written from it; `None` when it could not be salvaged.
+    pub recovered: Option<PathBuf>,
     /// Messages saved.
     pub messages: u64,
+    /// Damaged stretches skipped inside it (each reported with its offset by the warning).
+    pub skipped: usize,
+    /// Why nothing could be salvaged (the file was moved aside as `.damaged`).
+    pub damaged: Option<String>,
 }
 
 /// A new file in `dir` named for the UTC time now: `rig-YYYYMMDD-HHMMSS.mcap` (with `_2`, `_3`,
@@ -87,13 +92,14 @@ fn is_locked(f: &std::fs::File) -> bool {
     rc != 0 && std::io::Error::last_os_error().kind() == std::io::ErrorKind::WouldBlock
 }
 
-/// True when `path` starts like an MCAP file but does not end like one: a recording that was
-/// killed before it could write its footer.
+/// True when `path` starts like an MCAP file but is not finished (see
+/// [`crate::recover::is_finished`]: the magic after a footer whose summary parses): a recording
+/// that was killed, or cut short, before it could write its footer.
 pub(super) fn is_unfinished(path: &Path) -> std::io::Result<bool> {
     let mut f = std::fs::File::open(path)?;
     let len = f.metadata()?.len();
     let mut head = [0u8; 8];
-    if len < 8 || f.read_exact(&mut head).is_err() || &head != MCAP_MAGIC {
+    if len < 8 || f.read_exact(&mut head).is_err() || head != MCAP_MAGIC {
         // Not an MCAP file at all: not ours to touch.
         return Ok(false);
     }
@@ -101,17 +107,27 @@ pub(super) fn is_unfinished(path: &Path) -> std::io::Result<bool> {
         // Another recorder holds it: it is being written right now, not unfinished.
         return Ok(false);
     }
-    if len < 16 {
-        return Ok(true);
+    Ok(crate::recover::footer_problem(&f, len)?.is_some())
+}
+
+/// True when `err` is about writing `output` (a full disk, a folder we cannot write), not about
+/// the file being salvaged: that stops the start, as the recording could not write either.
+fn is_about_output(err: &crate::error::Error, output: &Path) -> bool {
+    use crate::error::Error;
+    match err {
+        Error::Io { path, .. } | Error::Mcap { path, .. } | Error::DiskFull { path, .. } => {
+            path == output
+        }
+        _ => false,
     }
-    let mut tail = [0u8; 8];
-    f.seek(SeekFrom::End(-8))?;
-    f.read_exact(&mut tail)?;
-    Ok(&tail != MCAP_MAGIC)
 }
 
 /// Salvage every unfinished `*.mcap` in `dir`: write `<name>.recovered.mcap` with every complete
 /// chunk, then rename the original to `<name>.mcap.unfinished` so it is kept but not found again.
+/// A file that cannot be salvaged (empty past its header, unreadable, ...) is moved aside as
+/// `<name>.mcap.damaged` with a warning, and the others are still salvaged: one bad file never
+/// keeps a recording from starting. Only a folder that cannot be read or renamed in, or a
+/// salvage that cannot write its output, is an error.
 pub fn recover_unfinished(dir: &Path) -> Result<Vec<Recovered>, DaemonError> {
     let derr = |error| DaemonError::OutputDir {
         path: dir.to_path_buf(),
@@ -120,13 +136,16 @@ pub fn recover_unfinished(dir: &Path) -> Result<Vec<Recovered>, DaemonError> {
     let mut found = Vec::new();
     for entry in std::fs::read_dir(dir).map_err(derr)? {
         let path = entry.map_err(derr)?.path();
-        if path.extension().is_some_and(|e| e == "mcap")
-            && is_unfinished(&path).map_err(|error| DaemonError::OutputDir {
-                path: path.clone(),
-                error,
-            })?
-        {
-            found.push(path);
+        if !path.extension().is_some_and(|e| e == "mcap") {
+            continue;
+        }
+        match is_unfinished(&path) {
+            Ok(true) => found.push(path),
+            Ok(false) => {}
+            Err(error) => tracing::warn!(
+                "cannot tell whether {} is finished ({error}); left as it is",
+                path.display()
+            ),
         }
     }
     found.sort();
@@ -137,24 +156,59 @@ pub fn recover_unfinished(dir: &Path) -> Result<Vec<Recovered>, DaemonError> {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
         let recovered = free_name(&path, &stem, "recovered", "mcap");
-        let report = crate::recover::recover(&path, Some(&recovered))?;
-        let unfinished = free_name(&path, &stem, "mcap", "unfinished");
-        std::fs::rename(&path, &unfinished).map_err(|error| DaemonError::OutputDir {
-            path: path.clone(),
-            error,
-        })?;
-        tracing::warn!(
-            "recovered unfinished {} into {} ({} messages); the original is kept as {}",
-            path.display(),
-            recovered.display(),
-            report.messages,
-            unfinished.display()
-        );
-        out.push(Recovered {
-            unfinished,
-            recovered,
-            messages: report.messages,
-        });
+        let rename = |to: &Path| {
+            std::fs::rename(&path, to).map_err(|error| DaemonError::OutputDir {
+                path: path.clone(),
+                error,
+            })
+        };
+        match crate::recover::recover(&path, Some(&recovered)) {
+            Ok(report) => {
+                let unfinished = free_name(&path, &stem, "mcap", "unfinished");
+                rename(&unfinished)?;
+                tracing::warn!(
+                    "recovered unfinished {} into {} ({} messages); the original is kept as {}",
+                    path.display(),
+                    recovered.display(),
+                    report.messages,
+                    unfinished.display()
+                );
+                for s in &report.skipped {
+                    tracing::warn!(
+                        "{}: skipped {} damaged bytes at byte {} ({} chunks, {} messages lost): {}",
+                        path.display(),
+                        s.bytes,
+                        s.offset,
+                        s.chunks,
+                        s.messages,
+                        s.reason
+                    );
+                }
+                out.push(Recovered {
+                    unfinished,
+                    recovered: Some(recovered),
+                    messages: report.messages,
+                    skipped: report.skipped.len(),
+                    damaged: None,
+                });
+            }
+            Err(e) if is_about_output(&e, &recovered) => return Err(e.into()),
+            Err(e) => {
+                let damaged = free_name(&path, &stem, "mcap", "damaged");
+                rename(&damaged)?;
+                tracing::warn!(
+                    "cannot salvage {e}; moved it aside as {} and recording anyway",
+                    damaged.display()
+                );
+                out.push(Recovered {
+                    unfinished: damaged,
+                    recovered: None,
+                    messages: 0,
+                    skipped: 0,
+                    damaged: Some(e.to_string()),
+                });
+            }
+        }
     }
     Ok(out)
 }
@@ -240,13 +294,63 @@ mod tests {
         assert_eq!(done.len(), 1);
         assert_eq!(
             done[0].recovered,
-            dir.path().join("crashed.recovered-1.mcap")
+            Some(dir.path().join("crashed.recovered-1.mcap"))
         );
         assert_eq!(
             done[0].unfinished,
             dir.path().join("crashed.mcap.unfinished")
         );
-        let back = crate::reader::read(&done[0].recovered).unwrap();
+        let back = crate::reader::read(done[0].recovered.as_ref().unwrap()).unwrap();
         assert_eq!(back.samples.len(), 100);
+    }
+
+    #[test]
+    fn one_damaged_file_does_not_stop_the_salvage_of_the_others() {
+        let dir = tempfile::tempdir().unwrap();
+        let clock = rig_clock::Clock::virtual_clock();
+        let path = dir.path().join("run.mcap");
+        let rec = unfinished_file(&path, &clock);
+        let bytes = std::fs::read(&path).unwrap();
+        rec.finish().unwrap();
+        std::fs::remove_file(&path).unwrap();
+        // Sorted first: the header-only file is met before the good one.
+        std::fs::write(dir.path().join("a-header-only.mcap"), &bytes[..30]).unwrap();
+        std::fs::write(dir.path().join("b-killed.mcap"), &bytes).unwrap();
+        // Not MCAP: not ours, left alone.
+        std::fs::write(dir.path().join("c-notes.mcap"), b"hello").unwrap();
+        let done = recover_unfinished(dir.path()).unwrap();
+        assert_eq!(done.len(), 2, "{done:?}");
+        let damaged = dir.path().join("a-header-only.mcap.damaged");
+        assert_eq!(done[0].unfinished, damaged);
+        assert_eq!(done[0].recovered, None);
+        assert!(done[0]
+            .damaged
+            .as_deref()
+            .unwrap()
+            .contains("MCAP header only"));
+        assert!(damaged.exists() && !dir.path().join("a-header-only.mcap").exists());
+        assert_eq!(done[1].messages, 100);
+        assert_eq!(
+            done[1].recovered,
+            Some(dir.path().join("b-killed.recovered.mcap"))
+        );
+        assert!(dir.path().join("c-notes.mcap").exists());
+        // Nothing is found again on the next start.
+        assert!(recover_unfinished(dir.path()).unwrap().is_empty());
+    }
+
+    #[test]
+    fn a_file_that_ends_with_the_magic_but_not_a_footer_is_unfinished() {
+        let dir = tempfile::tempdir().unwrap();
+        let clock = rig_clock::Clock::virtual_clock();
+        let path = dir.path().join("run.mcap");
+        unfinished_file(&path, &clock).finish().unwrap();
+        assert!(!is_unfinished(&path).unwrap());
+        let mut bytes = std::fs::read(&path).unwrap();
+        // Cut off the summary but end with the magic again.
+        bytes.truncate(bytes.len() - 200);
+        bytes.extend_from_slice(MCAP_MAGIC);
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(is_unfinished(&path).unwrap());
     }
 }
