@@ -523,11 +523,11 @@ fn a_corrupt_chunk_in_the_middle_is_skipped_and_the_salvage_goes_on() {
     );
 }
 
-/// Cut points: every byte of the first 64 and of the last 1 KiB, every 1 KiB in between.
-fn sampled_cuts(len: usize) -> Vec<usize> {
+/// Cut points: every byte of the first 64 and of the last `tail` bytes, every 1 KiB in between.
+fn sampled_cuts(len: usize, tail: usize) -> Vec<usize> {
     let mut cuts: Vec<usize> = (0..64.min(len)).collect();
     cuts.extend((64..len).step_by(1024));
-    cuts.extend(len.saturating_sub(1024).max(64)..=len);
+    cuts.extend(len.saturating_sub(tail).max(64)..=len);
     cuts.sort_unstable();
     cuts.dedup();
     cuts
@@ -536,10 +536,10 @@ fn sampled_cuts(len: usize) -> Vec<usize> {
 /// Recover every sampled cut of `bytes`: never a panic; a typed refusal or a finished file the
 /// `mcap` crate reads fully; never fewer messages for a longer cut. The recovered files, for
 /// the Python reader.
-fn check_cuts(dir: &Path, name: &str, bytes: &[u8]) -> Vec<(PathBuf, u64)> {
+fn check_cuts(dir: &Path, name: &str, bytes: &[u8], tail: usize) -> Vec<(PathBuf, u64)> {
     let mut last = 0;
     let mut outs = Vec::new();
-    for cut in sampled_cuts(bytes.len()) {
+    for cut in sampled_cuts(bytes.len(), tail) {
         let (got, out) = recover_bytes(dir, &format!("{name}-{cut}"), &bytes[..cut]);
         match got {
             Ok(report) => {
@@ -570,9 +570,10 @@ fn check_cuts(dir: &Path, name: &str, bytes: &[u8]) -> Vec<(PathBuf, u64)> {
 #[test]
 fn recovery_of_sampled_cuts_never_panics_and_never_loses_more_for_a_longer_cut() {
     let dir = scratch();
-    let mut outs = check_cuts(dir.path(), "example", &example());
+    let mut outs = check_cuts(dir.path(), "example", &example(), 1024);
+    // Many chunks; its summary's end was cut byte by byte in the example already.
     let fresh = recorded(&dir.path().join("fresh.mcap"), 1000);
-    outs.extend(check_cuts(dir.path(), "fresh", &fresh));
+    outs.extend(check_cuts(dir.path(), "fresh", &fresh, 256));
 
     // The independent Python reader reads every recovered file, with the same counts.
     if !common::python_has("mcap.reader") {

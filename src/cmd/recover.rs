@@ -43,9 +43,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .map_err(|e| with_hint(e, &output))
         .with_context(|| format!("recovering {}", args.file.display()))?;
     let how = match &report.input_end {
-        End::Finished => "the input was already finished".to_string(),
+        End::Finished if report.skipped.is_empty() => "the input was already finished".to_string(),
+        End::Finished => "the input was finished, but damaged inside".to_string(),
         End::Unfinished => "the input ended between records".to_string(),
-        End::Truncated(why) => format!("the input ended inside a record ({why})"),
+        End::Truncated(why) => format!("the input is cut short or damaged at its end ({why})"),
     };
     println!(
         "{}: {} messages, {} metadata, {} attachments; {how}",
