@@ -208,21 +208,19 @@ fn rewrite(
                         .map_err(out_err)?;
                     schemas.insert(header.id);
                 }
-                Record::Channel(c) => {
-                    // A channel whose schema was lost cannot be written; its messages are
-                    // counted as orphans.
-                    if c.schema_id == 0 || schemas.contains(&c.schema_id) {
-                        writer
-                            .add_channel_with_id(
-                                c.id,
-                                c.schema_id,
-                                &c.topic,
-                                &c.message_encoding,
-                                &c.metadata,
-                            )
-                            .map_err(out_err)?;
-                        channels.insert(c.id);
-                    }
+                // A channel whose schema was lost cannot be written; its messages are counted
+                // as orphans.
+                Record::Channel(c) if c.schema_id == 0 || schemas.contains(&c.schema_id) => {
+                    writer
+                        .add_channel_with_id(
+                            c.id,
+                            c.schema_id,
+                            &c.topic,
+                            &c.message_encoding,
+                            &c.metadata,
+                        )
+                        .map_err(out_err)?;
+                    channels.insert(c.id);
                 }
                 Record::Message { header, data } => {
                     if !channels.contains(&header.channel_id) {

@@ -269,11 +269,12 @@ fn an_unfinished_file_in_the_output_folder_is_salvaged_first() {
     .unwrap();
     assert_eq!(second.recovered.len(), 1);
     let r = &second.recovered[0];
-    assert_eq!(r.recovered, dir.path().join("killed.recovered.mcap"));
+    assert_eq!(r.recovered, Some(dir.path().join("killed.recovered.mcap")));
+    assert_eq!(r.damaged, None);
     assert_eq!(r.unfinished, dir.path().join("killed.mcap.unfinished"));
     assert_eq!(r.messages, salvaged_messages);
     assert!(!killed.exists());
-    let rec = reader::read(&r.recovered).unwrap();
+    let rec = reader::read(r.recovered.as_ref().unwrap()).unwrap();
     assert_eq!(rec.end, End::Finished);
     // The salvaged file is not salvaged again.
     let clock = Clock::virtual_clock();

@@ -136,7 +136,7 @@ pub fn recover_unfinished(dir: &Path) -> Result<Vec<Recovered>, DaemonError> {
     let mut found = Vec::new();
     for entry in std::fs::read_dir(dir).map_err(derr)? {
         let path = entry.map_err(derr)?.path();
-        if !path.extension().is_some_and(|e| e == "mcap") {
+        if path.extension().is_none_or(|e| e != "mcap") {
             continue;
         }
         match is_unfinished(&path) {
