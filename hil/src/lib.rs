@@ -1,6 +1,7 @@
 //! Hardware-in-the-loop for rig: the robot model (kinematics of the five configurations,
-//! planar dynamics, DC motor), trajectories, energy, and later the lockstep runner, alignment,
-//! comparison and reports. The model touches no hardware and can be used alone.
+//! planar dynamics, DC motor), trajectories, energy, the analysis of measured against
+//! simulated runs (alignment, comparison, reports) and AHP ranking; later the lockstep runner.
+//! The model touches no hardware and can be used alone.
 //!
 //! The main types:
 //! - [`Params`]: one configuration's parameters, from a TOML file or built in
@@ -11,6 +12,11 @@
 //!   [`Series`] at the 5 ms tick; [`Summary`] reduces it to currents, energy and mean power.
 //! - [`energy`]: energy by the signed, absolute and positive-only methods from plain slices,
 //!   shared with the analysis of measured data.
+//! - [`analysis`]: measured against simulated current after a run: alignment by FFT
+//!   cross-correlation, error figures, energy, limits, CSV input, Markdown/SVG reports. Its
+//!   errors are [`analysis::AnalysisError`].
+//! - [`ahp`]: Saaty's analytic hierarchy process to rank configurations over criteria (with
+//!   measured energies as one of them); errors are [`ahp::AhpError`].
 //!
 //! Conventions (see `docs/model.md`): body axes x forward, y left, z up; yaw counter-clockwise
 //! positive; a positive wheel speed drives the wheel's hub along its drive direction.

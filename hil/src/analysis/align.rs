@@ -436,6 +436,29 @@ impl OnGrid {
     }
 }
 
+/// The lag search on series already on one grid of `step_s`: each pair's correlation within
+/// ±`max_lag` ticks and its peak, and the peak of their mean (the overall lag). Errors name
+/// the pair by `names[k]`, or `overall`. This is the part [`align_with`] spends its time in.
+pub fn find_lags(
+    names: &[&str],
+    pairs: &[(&[f64], &[f64])],
+    max_lag: usize,
+    step_s: f64,
+) -> Result<(Vec<LagEstimate>, LagEstimate)> {
+    let correlations = cross_correlations(pairs, max_lag);
+    let mut estimates = Vec::with_capacity(pairs.len());
+    let mut total = vec![0.0; 2 * max_lag + 1];
+    for (k, c) in correlations.iter().enumerate() {
+        let name = names.get(k).copied().unwrap_or("?");
+        estimates.push(peak_lag(c, step_s, name)?);
+        for (t, v) in total.iter_mut().zip(c) {
+            *t += v / pairs.len() as f64;
+        }
+    }
+    let overall = peak_lag(&total, step_s, "overall")?;
+    Ok((estimates, overall))
+}
+
 /// Align with one overall lag; see [`align_with`].
 pub fn align(wheels: &[WheelPair], max_lag_s: f64) -> Result<Alignment> {
     align_with(wheels, max_lag_s, false)
@@ -508,21 +531,17 @@ pub fn align_with(wheels: &[WheelPair], max_lag_s: f64, per_wheel_lag: bool) -> 
         .iter()
         .map(|g| (g.measured_a.as_slice(), g.simulated_overlap()))
         .collect();
-    let correlations = cross_correlations(&pairs, max_lag);
-    let mut lags = Vec::with_capacity(wheels.len());
-    let mut total = vec![0.0; 2 * max_lag + 1];
-    for (pair, c) in wheels.iter().zip(&correlations) {
-        let estimate = peak_lag(c, step_s, &pair.name)?;
-        lags.push(WheelLag {
-            name: pair.name.clone(),
-            lag_s: estimate.lag_s,
-            peak: estimate.peak,
-        });
-        for (t, v) in total.iter_mut().zip(c) {
-            *t += v / wheels.len() as f64;
-        }
-    }
-    let overall = peak_lag(&total, step_s, "overall")?;
+    let names: Vec<&str> = wheels.iter().map(|w| w.name.as_str()).collect();
+    let (estimates, overall) = find_lags(&names, &pairs, max_lag, step_s)?;
+    let lags: Vec<WheelLag> = names
+        .iter()
+        .zip(&estimates)
+        .map(|(name, e)| WheelLag {
+            name: (*name).to_owned(),
+            lag_s: e.lag_s,
+            peak: e.peak,
+        })
+        .collect();
     let aligned = wheels
         .iter()
         .zip(&on_grid)
