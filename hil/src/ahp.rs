@@ -269,23 +269,23 @@ impl PairwiseMatrix {
                 }
             }
         }
-        for i in 0..n {
-            if (rows[i][i] - 1.0).abs() > 1e-9 {
+        for (i, row) in rows.iter().enumerate() {
+            if (row[i] - 1.0).abs() > 1e-9 {
                 return Err(AhpError::DiagonalNotOne {
                     what,
                     row: i + 1,
-                    value: rows[i][i],
+                    value: row[i],
                 });
             }
-            for j in i + 1..n {
-                let product = rows[i][j] * rows[j][i];
+            for (j, below) in rows.iter().enumerate().skip(i + 1) {
+                let product = row[j] * below[i];
                 if (product - 1.0).abs() > RECIPROCAL_TOLERANCE {
                     return Err(AhpError::NotReciprocal {
                         what,
                         row: j + 1,
                         column: i + 1,
-                        value: rows[j][i],
-                        mirror: rows[i][j],
+                        value: below[i],
+                        mirror: row[j],
                         product,
                     });
                 }

@@ -191,7 +191,7 @@ fn statistics_match_a_hand_computed_case() {
         epsilon = 1e-12
     );
     assert_relative_eq!(stats.std_error_pct, 28.8675, epsilon = 1e-4);
-    assert_relative_eq!(stats.rmse_a, 0.707_106_78, epsilon = 1e-8);
+    assert_relative_eq!(stats.rmse_a, 0.5f64.sqrt(), epsilon = 1e-15);
     assert_eq!(stats.max_abs_error_a, 1.0);
 
     // Segments over t = 0..=3 s: [0.5, 3] clips to samples t = 1, 2, 3; its second half
@@ -573,7 +573,7 @@ fn csv_reads_each_time_unit_and_milliamps() {
     assert_eq!(seconds[0].1.current_a, vec![0.5, 0.6]);
     // The empty cell leaves wheel2 without its second sample.
     assert_eq!(seconds[1].1.time_s, vec![0.0]);
-    let plain = read_csv_str("Time, wheel3\n1.5, 2\n", "b.csv").unwrap();
+    let plain = read_csv_str("\u{feff}Time, wheel3\n1.5, 2\n", "b.csv").unwrap();
     assert_eq!(plain[0].0, "wheel3");
     assert_eq!(plain[0].1.time_s, vec![1.5]);
     let millis = read_csv_str("time_ms,wheel1_ma\n5,250\n10,-125\n", "c.csv").unwrap();

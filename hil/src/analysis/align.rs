@@ -480,6 +480,14 @@ pub fn align_with(wheels: &[WheelPair], max_lag_s: f64, per_wheel_lag: bool) -> 
     for (k, pair) in wheels.iter().enumerate() {
         check_trace(&pair.name, "measured", &pair.measured)?;
         check_trace(&pair.name, "simulated", &pair.simulated)?;
+        if pair.simulated.len() < MIN_SAMPLES {
+            return Err(AnalysisError::TooShort {
+                wheel: pair.name.clone(),
+                samples: pair.simulated.len(),
+                needed: MIN_SAMPLES,
+                max_lag_s,
+            });
+        }
         let (grid_s, simulated_a, step_s) = reference_grid(&pair.simulated);
         if k == 0 {
             if step_s > 0.0 {

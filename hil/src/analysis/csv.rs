@@ -120,7 +120,11 @@ fn columns(headers: &[String], origin: &str) -> Result<(usize, f64, Vec<WheelCol
     let mut time: Option<(usize, f64)> = None;
     let mut wheels: Vec<WheelColumn> = Vec::new();
     for (index, header) in headers.iter().enumerate() {
-        let name = header.trim().to_ascii_lowercase();
+        // A spreadsheet's export may start with a byte-order mark; it is not part of the name.
+        let name = header
+            .trim_start_matches('\u{feff}')
+            .trim()
+            .to_ascii_lowercase();
         let time_per_s = match name.as_str() {
             "time_s" | "time" => Some(1.0),
             "time_ms" => Some(1e3),

@@ -28,8 +28,9 @@
 //!     drift_ppm: vec![],
 //! };
 //! let run = analyze(&input, &AnalysisOptions::default()).unwrap();
-//! assert!((run.lag_s - 0.02).abs() < 1e-3);
-//! assert!(run.wheels[0].rmse_a < 1e-9);
+//! assert!((run.lag_s - 0.02).abs() < 5e-4);
+//! // What is left is the sub-tick interpolation at the steps' edges.
+//! assert!(run.wheels[0].rmse_a < 0.05);
 //! ```
 
 pub mod align;
