@@ -96,13 +96,17 @@ fn measured(wheel: usize, lag_s: f64, gain: f64, seed: u64) -> Trace {
 }
 
 fn run(lag_s: f64, gain: f64) -> RunInput {
+    run_seeded(lag_s, gain, 40)
+}
+
+fn run_seeded(lag_s: f64, gain: f64, seed: u64) -> RunInput {
     RunInput {
         label: "diff2".into(),
         supply_v: 12.0,
         wheels: (1..=2)
             .map(|w| WheelPair {
                 name: format!("wheel{w}"),
-                measured: measured(w, lag_s, gain, 40 + w as u64),
+                measured: measured(w, lag_s, gain, seed + w as u64),
                 simulated: simulated(w),
             })
             .collect(),
@@ -114,6 +118,11 @@ fn run(lag_s: f64, gain: f64) -> RunInput {
 #[test]
 fn a_lag_of_one_and_a_half_ticks_is_recovered_per_wheel_and_overall() {
     let out = analyze(&run(0.0075, 1.0), &AnalysisOptions::default()).unwrap();
+    let per_wheel: Vec<f64> = out.wheels.iter().map(|w| w.lag_s).collect();
+    eprintln!(
+        "injected 7.5 ms: overall {} s, per wheel {per_wheel:?} s",
+        out.lag_s
+    );
     assert!((out.lag_s - 0.0075).abs() < 0.0005, "overall {}", out.lag_s);
     for w in &out.wheels {
         assert!((w.lag_s - 0.0075).abs() < 0.0005, "{} {}", w.name, w.lag_s);
@@ -131,10 +140,36 @@ fn a_lag_of_one_and_a_half_ticks_is_recovered_per_wheel_and_overall() {
 #[test]
 fn a_negative_lag_is_recovered() {
     let out = analyze(&run(-0.012, 1.0), &AnalysisOptions::default()).unwrap();
+    let per_wheel: Vec<f64> = out.wheels.iter().map(|w| w.lag_s).collect();
+    eprintln!(
+        "injected −12 ms: overall {} s, per wheel {per_wheel:?} s",
+        out.lag_s
+    );
     assert!((out.lag_s + 0.012).abs() < 0.0005, "overall {}", out.lag_s);
     for w in &out.wheels {
         assert!((w.lag_s + 0.012).abs() < 0.0005, "{} {}", w.name, w.lag_s);
     }
+}
+
+#[test]
+fn lags_are_recovered_whatever_the_noise_seed() {
+    // The same two lags over eight noise, jitter and drop patterns: the worst error stays
+    // within the 0.5 ms asked for.
+    let mut worst_s: f64 = 0.0;
+    for seed in 0..8 {
+        for lag_s in [0.0075, -0.012] {
+            let out = analyze(
+                &run_seeded(lag_s, 1.0, 100 * seed),
+                &AnalysisOptions::default(),
+            )
+            .unwrap();
+            for found in std::iter::once(out.lag_s).chain(out.wheels.iter().map(|w| w.lag_s)) {
+                worst_s = worst_s.max((found - lag_s).abs());
+            }
+        }
+    }
+    eprintln!("worst lag error over 8 seeds: {worst_s} s");
+    assert!(worst_s < 0.0005, "{worst_s}");
 }
 
 #[test]
