@@ -91,10 +91,11 @@ fn ping_read_write_round_trip() {
 #[test]
 fn header_bytes_inside_data_survive_stuffing_both_ways() {
     let (_clock, chain, mut bus) = rig();
-    // 0x00FDFFFF is FF FF FD 00 on the wire: the header pattern, stuffed by both sides.
-    bus.write_item(2, ct::GOAL_POSITION, 0x00FD_FFFF).unwrap();
-    assert_eq!(chain.table(2, ct::GOAL_POSITION), Some(0x00FD_FFFF));
-    assert_eq!(bus.read_item(2, ct::GOAL_POSITION).unwrap(), 0x00FD_FFFF);
+    // Homing Offset -131073 = 0xFFFDFFFF is FF FF FD FF on the wire: the header pattern,
+    // stuffed by both sides (Goal Position could not hold it: 0..=4095 in position mode).
+    bus.write_item(2, ct::HOMING_OFFSET, 0xFFFD_FFFF).unwrap();
+    assert_eq!(chain.table(2, ct::HOMING_OFFSET), Some(0xFFFD_FFFF));
+    assert_eq!(bus.read_item(2, ct::HOMING_OFFSET).unwrap(), 0xFFFD_FFFF);
     assert_eq!(chain.decoder_stats().crc_errors, 0);
 }
 

@@ -10,6 +10,7 @@ use super::control_table::{self as ct, Item, Model};
 use super::error::{Error, Result};
 use super::packet::{encode, Decoder, DecoderStats, Instruction, Status, BROADCAST_ID, MAX_ID};
 use super::port::Port;
+use super::timing;
 
 /// How long a servo may take to answer by default. Return Delay Time(9) defaults to 250
 /// (500 µs) and a USB adapter adds a few ms of latency, so 20 ms is generous yet bounded.
@@ -50,6 +51,11 @@ pub struct Bus<P> {
     timeout: Duration,
     tx: Vec<u8>,
     models: BTreeMap<u8, Model>,
+    /// Status Return Level(68) set through this bus, per ID (2 when absent).
+    status_levels: BTreeMap<u8, u8>,
+    /// Return Delay Time(9) set through this bus, per ID (250 when absent).
+    return_delays: BTreeMap<u8, u8>,
+    baud: Option<u32>,
     stats: BusStats,
 }
 
@@ -71,7 +77,7 @@ impl Bus<Box<dyn SerialPort>> {
     /// Open `path` at `baud` (8N1, as the servos use) and make a bus on it.
     pub fn open(path: &str, baud: u32, clock: Clock) -> Result<Self> {
         let port = serialport::new(path, baud).timeout(POLL).open()?;
-        Ok(Bus::new(port, clock))
+        Ok(Bus::new(port, clock).with_baud(baud))
     }
 }
 
@@ -93,8 +99,40 @@ impl<P: Port> Bus<P> {
             timeout: DEFAULT_RESPONSE_TIMEOUT,
             tx: Vec::with_capacity(64),
             models: BTreeMap::new(),
+            status_levels: BTreeMap::new(),
+            return_delays: BTreeMap::new(),
+            baud: None,
             stats: BusStats::default(),
         }
+    }
+
+    /// Declare the bus's baud rate: every response timeout is then widened by the
+    /// transaction's wire time and the servos' return delays ([`timing`]), so a Sync Read of
+    /// many servos at 57 600 baud is not cut short by a timeout meant for one answer.
+    pub fn with_baud(mut self, baud: u32) -> Self {
+        self.baud = Some(baud);
+        self
+    }
+
+    /// The baud rate declared with [`Bus::with_baud`].
+    pub fn baud(&self) -> Option<u32> {
+        self.baud
+    }
+
+    /// The wire time of a transaction on this bus (zero when the baud rate is unknown):
+    /// `request` bytes, then one answer of `answer` bytes per servo in `ids`.
+    fn wire_budget(&self, request: usize, ids: &[u8], answer: usize) -> Duration {
+        let Some(baud) = self.baud else {
+            return Duration::ZERO;
+        };
+        let answers: Vec<(u8, usize)> = ids
+            .iter()
+            .map(|id| (self.return_delays.get(id).copied().unwrap_or(250), answer))
+            .collect();
+        timing::schedule(request, baud, &answers)
+            .last()
+            .copied()
+            .unwrap_or_else(|| timing::wire_time(request, baud))
     }
 
     /// Use `timeout` as the response timeout.
@@ -153,6 +191,16 @@ impl<P: Port> Bus<P> {
     /// Read) from being taken for the current one; a late answer of the same shape cannot be
     /// told apart.
     fn receive(&mut self, ids: &[u8], data_len: usize) -> Result<Vec<Status>> {
+        let expect: Vec<(u8, usize)> = ids.iter().map(|&id| (id, data_len)).collect();
+        self.receive_each(&expect)
+    }
+
+    /// [`Bus::receive`] with a data length per servo (Bulk Read).
+    fn receive_each(&mut self, expect: &[(u8, usize)]) -> Result<Vec<Status>> {
+        let ids: Vec<u8> = expect.iter().map(|e| e.0).collect();
+        let longest = expect.iter().map(|e| e.1).max().unwrap_or(0);
+        let timeout = self.timeout
+            + self.wire_budget(self.tx.len(), &ids, timing::status_len(longest.max(3)));
         let started = self.clock.now();
         let mut idle = Duration::ZERO;
         let mut got: Vec<Option<Status>> = vec![None; ids.len()];
@@ -162,13 +210,14 @@ impl<P: Port> Bus<P> {
             while let Some(r) = self.decoder.next_packet() {
                 match r {
                     Ok(p) if p.instruction == Instruction::Status.code() => {
-                        let slot = ids
+                        let slot = expect
                             .iter()
                             .zip(got.iter())
-                            .position(|(&id, g)| id == p.id && g.is_none());
+                            .position(|(&(id, _), g)| id == p.id && g.is_none());
                         match (slot, Status::from_packet(p)) {
                             (Some(i), Ok(status))
-                                if status.params.len() == data_len || status.error & 0x7F != 0 =>
+                                if status.params.len() == expect[i].1
+                                    || status.error & 0x7F != 0 =>
                             {
                                 got[i] = Some(status)
                             }
@@ -192,7 +241,7 @@ impl<P: Port> Bus<P> {
                 return Ok(got.into_iter().flatten().collect());
             }
             let waited = self.clock.now().saturating_sub(started).max(idle);
-            if waited >= self.timeout {
+            if waited >= timeout {
                 self.stats.timeouts += 1;
                 let missing = ids
                     .iter()
@@ -204,7 +253,7 @@ impl<P: Port> Bus<P> {
                     waited_ms: waited.as_millis() as u64,
                 }));
             }
-            let wait = (self.timeout - waited).min(POLL);
+            let wait = (timeout - waited).min(POLL);
             self.port.set_read_timeout(wait)?;
             match self.port.read(&mut buf) {
                 Ok(0) => idle += wait,
@@ -265,14 +314,114 @@ impl<P: Port> Bus<P> {
         self.transact(id, Instruction::Read, &[a0, a1, l0, l1], usize::from(len))
     }
 
-    /// Write `data` at `address` of servo `id` and wait for its acknowledgement (needs Status
-    /// Return Level(68) = 2, the default).
+    /// Write `data` at `address` of servo `id` and wait for its acknowledgement, unless its
+    /// Status Return Level(68), as set through this bus, is below 2: then the servo does not
+    /// answer writes and this returns once the packet is sent. A write of ID(7), Return Delay
+    /// Time(9) or Status Return Level(68) is remembered (models and levels follow a new ID).
     pub fn write(&mut self, id: u8, address: u16, data: &[u8]) -> Result<()> {
         let mut params = Vec::with_capacity(2 + data.len());
         params.extend_from_slice(&address.to_le_bytes());
         params.extend_from_slice(data);
-        self.transact(id, Instruction::Write, &params, 0)?.check()?;
+        if self.status_level(id) < 2 {
+            self.send(check_id(id)?, Instruction::Write, &params)?;
+        } else {
+            self.transact(id, Instruction::Write, &params, 0)?.check()?;
+        }
+        self.remember_write(id, address, data);
         Ok(())
+    }
+
+    /// The Status Return Level(68) of `id` as far as this bus knows (2, the default, unless
+    /// set through it).
+    pub fn status_level(&self, id: u8) -> u8 {
+        self.status_levels.get(&id).copied().unwrap_or(2)
+    }
+
+    fn remember_write(&mut self, id: u8, address: u16, data: &[u8]) {
+        let byte_at = |item: Item| {
+            let a = item.address.checked_sub(address)?;
+            data.get(usize::from(a)).copied()
+        };
+        if let Some(v) = byte_at(ct::STATUS_RETURN_LEVEL) {
+            self.status_levels.insert(id, v);
+        }
+        if let Some(v) = byte_at(ct::RETURN_DELAY_TIME) {
+            self.return_delays.insert(id, v);
+        }
+        if let Some(new) = byte_at(ct::ID).filter(|&new| new != id) {
+            if let Some(m) = self.models.remove(&id) {
+                self.models.insert(new, m);
+            }
+            if let Some(l) = self.status_levels.remove(&id) {
+                self.status_levels.insert(new, l);
+            }
+            if let Some(d) = self.return_delays.remove(&id) {
+                self.return_delays.insert(new, d);
+            }
+        }
+    }
+
+    /// Send any instruction to `id` and wait for its status packet with `data_len` data bytes
+    /// (the low-level door for Reg Write, Action, Factory Reset, Clear and the like).
+    pub fn request(
+        &mut self,
+        id: u8,
+        instruction: Instruction,
+        params: &[u8],
+        data_len: usize,
+    ) -> Result<Status> {
+        self.transact(id, instruction, params, data_len)?.check()
+    }
+
+    /// Reboot `id` and wait for its acknowledgement. The servo then boots (silent for a
+    /// while); Hardware Error Status is cleared and the RAM area back at its defaults, so
+    /// torque is off and Status Return Level back at 2.
+    pub fn reboot(&mut self, id: u8) -> Result<()> {
+        match self.transact(id, Instruction::Reboot, &[], 0)?.check() {
+            // The status still carries the alert bit of the error the reboot clears.
+            Ok(_) | Err(Error::Alert { .. }) => {}
+            Err(e) => return Err(e),
+        }
+        self.status_levels.remove(&id);
+        Ok(())
+    }
+
+    /// Read a different range from each servo with one Bulk Read: `(id, address, len)` per
+    /// servo; the data come back in that order.
+    pub fn bulk_read(&mut self, reads: &[(u8, u16, u16)]) -> Result<Vec<Vec<u8>>> {
+        let mut params = Vec::with_capacity(5 * reads.len());
+        for &(id, address, len) in reads {
+            params.push(check_id(id)?);
+            params.extend_from_slice(&address.to_le_bytes());
+            params.extend_from_slice(&len.to_le_bytes());
+        }
+        self.send(BROADCAST_ID, Instruction::BulkRead, &params)?;
+        let expect: Vec<(u8, usize)> = reads
+            .iter()
+            .map(|&(id, _, len)| (id, usize::from(len)))
+            .collect();
+        self.receive_each(&expect)?
+            .into_iter()
+            .map(|s| Ok(s.check()?.params))
+            .collect()
+    }
+
+    /// Write a different range on each servo with one Bulk Write (no answers):
+    /// `(id, address, data)` per servo.
+    pub fn bulk_write(&mut self, writes: &[(u8, u16, &[u8])]) -> Result<()> {
+        let mut params = Vec::new();
+        for &(id, address, data) in writes {
+            params.push(check_id(id)?);
+            params.extend_from_slice(&address.to_le_bytes());
+            let len = u16::try_from(data.len()).map_err(|_| Error::Length {
+                id,
+                expected: usize::from(u16::MAX),
+                got: data.len(),
+            })?;
+            params.extend_from_slice(&len.to_le_bytes());
+            params.extend_from_slice(data);
+        }
+        self.send(BROADCAST_ID, Instruction::BulkWrite, &params)
     }
 
     /// Read `len` bytes from `address` of every servo in `ids` with one Sync Read; the data come
@@ -401,6 +550,41 @@ impl<P: Port> Bus<P> {
             .collect())
     }
 
+    /// Present Current(126) and Present Velocity(128) of `id` in one Read of 6 bytes: amps and
+    /// rad/s.
+    pub fn present_current_velocity(&mut self, id: u8) -> Result<(f64, f64)> {
+        let model = self.model_of(id)?;
+        let d = self.read(id, ct::PRESENT_CURRENT.address, CURRENT_VELOCITY_LEN)?;
+        Ok(current_velocity(model, &d))
+    }
+
+    /// Present Current and Present Velocity of several servos with one Sync Read of the 6
+    /// bytes from address 126, in the order of `ids`: (amps, rad/s) each.
+    pub fn sync_present_current_velocity(&mut self, ids: &[u8]) -> Result<Vec<(f64, f64)>> {
+        let models = ids
+            .iter()
+            .map(|&id| self.model_of(id))
+            .collect::<Result<Vec<_>>>()?;
+        let data = self.sync_read(ids, ct::PRESENT_CURRENT.address, CURRENT_VELOCITY_LEN)?;
+        Ok(data
+            .iter()
+            .zip(models)
+            .map(|(d, m)| current_velocity(m, d))
+            .collect())
+    }
+
+    /// Set Return Delay Time(9) of `id` (2 µs units; EEPROM, so torque must be off). 0 answers
+    /// at once, which is what makes a 5 ms tick fit at 1 Mbps with four servos.
+    pub fn set_return_delay_time(&mut self, id: u8, value: u8) -> Result<()> {
+        self.write_item(id, ct::RETURN_DELAY_TIME, u32::from(value))
+    }
+
+    /// Set Status Return Level(68) of `id` (0 Ping only, 1 Ping and reads, 2 all). Writes to a
+    /// servo below 2 are then sent without waiting.
+    pub fn set_status_return_level(&mut self, id: u8, level: u8) -> Result<()> {
+        self.write_item(id, ct::STATUS_RETURN_LEVEL, u32::from(level))
+    }
+
     /// Goal Velocity of several servos with one Sync Write, in rad/s.
     pub fn sync_set_goal_velocity_rad_s(&mut self, goals: &[(u8, f64)]) -> Result<()> {
         let mut raw = Vec::with_capacity(goals.len());
@@ -412,6 +596,16 @@ impl<P: Port> Bus<P> {
         let item = ct::GOAL_VELOCITY;
         self.sync_write(item.address, item.size, &data)
     }
+}
+
+/// Bytes from Present Current(126) to the end of Present Velocity(128).
+const CURRENT_VELOCITY_LEN: u16 = ct::PRESENT_VELOCITY.end() - ct::PRESENT_CURRENT.address;
+
+/// Present Current (2 B) and Present Velocity (4 B) from 6 bytes read at 126.
+fn current_velocity(model: Model, d: &[u8]) -> (f64, f64) {
+    let cur = le_u32(d.get(..2).unwrap_or(&[])) as u16 as i16;
+    let vel = le_u32(d.get(2..6).unwrap_or(&[])) as i32;
+    (model.current_a(cur), model.velocity_rad_s(vel))
 }
 
 /// Little-endian bytes (up to 4) to a u32.

@@ -6,6 +6,8 @@
 //! - [`crc`]: the protocol's CRC-16 (CRC-16/UMTS from the `crc` crate);
 //! - [`control_table`]: item addresses and sizes, and [`Model`](control_table::Model) with
 //!   the units of each model, so raw values convert in one place;
+//! - [`mx64`]: the whole MX-64(2.0) control table as data (defaults, ranges, access);
+//! - [`timing`]: wire-time arithmetic (bytes × 10 bits / baud, return delay) of transactions;
 //! - [`bus`]: the blocking client [`Bus`] / [`DynamixelBus`]: ping, read, write, sync read,
 //!   sync write and typed helpers;
 //! - [`Error`]: one error type whose variants carry the numbers that explain them.
@@ -30,8 +32,10 @@ pub mod bus;
 pub mod control_table;
 pub mod crc;
 pub mod error;
+pub mod mx64;
 pub mod packet;
 pub mod port;
+pub mod timing;
 
 pub use bus::{Bus, BusStats, DynamixelBus, PingInfo, DEFAULT_RESPONSE_TIMEOUT};
 pub use control_table::Model;

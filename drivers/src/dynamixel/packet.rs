@@ -32,12 +32,29 @@ pub enum Instruction {
     Read = 0x02,
     /// Write a control-table range.
     Write = 0x03,
+    /// Write a range to be applied on the next Action.
+    RegWrite = 0x04,
+    /// Apply the registered Reg Write.
+    Action = 0x05,
+    /// Restore the factory defaults (option 0xFF all, 0x01 all but ID, 0x02 all but ID and
+    /// baud rate).
+    FactoryReset = 0x06,
+    /// Restart the servo (clears Hardware Error Status, RAM back to defaults).
+    Reboot = 0x08,
+    /// Reset the multi-turn count (parameters `01 44 58 4C 22`).
+    Clear = 0x10,
     /// The answer to an instruction.
     Status = 0x55,
     /// Read the same range from several servos (sent to the broadcast ID).
     SyncRead = 0x82,
     /// Write the same range on several servos (sent to the broadcast ID, no answer).
     SyncWrite = 0x83,
+    /// Sync Read answered with one combined status packet.
+    FastSyncRead = 0x8A,
+    /// Read a different range from each of several servos.
+    BulkRead = 0x92,
+    /// Write a different range on each of several servos (no answer).
+    BulkWrite = 0x93,
 }
 
 impl Instruction {
@@ -52,9 +69,17 @@ impl Instruction {
             0x01 => Self::Ping,
             0x02 => Self::Read,
             0x03 => Self::Write,
+            0x04 => Self::RegWrite,
+            0x05 => Self::Action,
+            0x06 => Self::FactoryReset,
+            0x08 => Self::Reboot,
+            0x10 => Self::Clear,
             0x55 => Self::Status,
             0x82 => Self::SyncRead,
             0x83 => Self::SyncWrite,
+            0x8A => Self::FastSyncRead,
+            0x92 => Self::BulkRead,
+            0x93 => Self::BulkWrite,
             _ => return None,
         })
     }
