@@ -8,6 +8,8 @@ use std::time::Duration;
 
 use anyhow::Context;
 use rig_clock::Clock;
+use rig_drivers::dynamixel::timing;
+use rig_drivers::mock::dynamixel::{MockChain, Pacing, ServoConfig};
 use rig_drivers::mock::module::serve::{serve_serial, Pty};
 use rig_drivers::mock::module::{MockModule, ModuleConfig};
 
@@ -16,6 +18,72 @@ use rig_drivers::mock::module::{MockModule, ModuleConfig};
 pub enum MockCommand {
     /// A mock drive module (docs/protocol.md) on a pseudo-terminal, in real time.
     Module(ModuleArgs),
+    /// A mock chain of Dynamixel servos (Protocol 2.0, docs/dynamixel.md) on a
+    /// pseudo-terminal, paced to the baud rate and return delay like real servos.
+    Dynamixel(DynamixelArgs),
+}
+
+/// Servo models `rig mock dynamixel` can play.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ServoModel {
+    /// MX-64T/R/AT/AR with the MX(2.0) firmware (model number 311).
+    Mx64,
+}
+
+/// Arguments of `rig mock dynamixel`.
+#[derive(Debug, PartialEq, clap::Args)]
+pub struct DynamixelArgs {
+    /// Serve on a new pseudo-terminal and print its path (the only transport).
+    #[arg(long, default_value_t = true)]
+    pub pty: bool,
+    /// Servo IDs on the chain (0..=252), comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [1u8, 2, 3, 4])]
+    pub ids: Vec<u8>,
+    /// Servo model.
+    #[arg(long, value_enum, default_value_t = ServoModel::Mx64)]
+    pub model: ServoModel,
+    /// Baud rate of the servos at start (Baud Rate(8)): 9600, 57600, 115200, 1000000,
+    /// 2000000, 3000000, 4000000 or 4500000. Answers are paced to it (a PTY itself ignores it).
+    #[arg(long, default_value_t = 57_600)]
+    pub baud: u32,
+    /// Answer at once instead of pacing to the wire.
+    #[arg(long)]
+    pub unpaced: bool,
+    /// Start these servos in overload (Hardware Error Status(70) = 0x20, torque off, the alert
+    /// bit in every answer) so that Reboot can be tried; comma-separated IDs.
+    #[arg(long, value_delimiter = ',')]
+    pub overload: Vec<u8>,
+    /// Stop after this many seconds (default: run until killed).
+    #[arg(long)]
+    pub seconds: Option<f64>,
+}
+
+impl DynamixelArgs {
+    fn servos(&self) -> anyhow::Result<Vec<ServoConfig>> {
+        if timing::code_of_baud(self.baud).is_none() {
+            anyhow::bail!(
+                "--baud {}: an MX(2.0) servo runs at one of {:?} bps",
+                self.baud,
+                timing::BAUD_RATES
+            );
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for &id in &self.ids {
+            if id > 252 {
+                anyhow::bail!("--ids: {id} is not a servo ID (0..=252)");
+            }
+            if !seen.insert(id) {
+                anyhow::bail!("--ids: {id} appears twice; two servos with one ID collide");
+            }
+        }
+        Ok(self
+            .ids
+            .iter()
+            .map(|&id| match self.model {
+                ServoModel::Mx64 => ServoConfig::mx64(id).with_baud(self.baud),
+            })
+            .collect())
+    }
 }
 
 /// Arguments of `rig mock module`.
@@ -81,7 +149,67 @@ impl ModuleArgs {
 pub fn run(c: MockCommand) -> anyhow::Result<ExitCode> {
     match c {
         MockCommand::Module(args) => module(&args),
+        MockCommand::Dynamixel(args) => dynamixel(&args),
     }
+}
+
+/// A stop flag raised after `seconds`, if given.
+fn stop_after(seconds: Option<f64>) -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    if let Some(s) = seconds {
+        let stop = Arc::clone(&stop);
+        let d = Duration::try_from_secs_f64(s.max(0.0))
+            .map_err(|_| anyhow::anyhow!("--seconds {s} is not a duration rig can wait"))?;
+        std::thread::spawn(move || {
+            std::thread::sleep(d);
+            stop.store(true, Ordering::Relaxed);
+        });
+    }
+    Ok(stop)
+}
+
+fn dynamixel(args: &DynamixelArgs) -> anyhow::Result<ExitCode> {
+    let servos = args.servos()?;
+    let pacing = if args.unpaced {
+        Pacing::Instant
+    } else {
+        Pacing::Wire
+    };
+    // The host end stays open here for as long as the chain runs: a pseudo-terminal whose
+    // last slave closes makes the chain's reads fail.
+    let (chain, _host_end) = MockChain::start_with(servos, pacing, Clock::monotonic())
+        .context("opening a pseudo-terminal for the mock chain")?;
+    for &id in &args.overload {
+        if !chain.set_hardware_error(id, 0x20) {
+            anyhow::bail!("--overload {id}: no servo with that ID in --ids");
+        }
+    }
+    let path = chain
+        .port_name()
+        .context("the pseudo-terminal has no path")?
+        .to_string();
+    println!("{path}");
+    std::io::stdout().flush().ok();
+    eprintln!(
+        "rig: mock Dynamixel chain (MX-64(2.0), ids {:?}) serving on {path} at {} baud{}; \
+         point rig, the DYNAMIXEL SDK or Dynamixel Wizard at that path",
+        args.ids,
+        args.baud,
+        if args.unpaced { ", unpaced" } else { "" }
+    );
+    let stop = stop_after(args.seconds)?;
+    while !stop.load(Ordering::Relaxed) {
+        if let Some(e) = chain.host_error() {
+            anyhow::bail!("the mock chain stopped: {e}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    eprintln!(
+        "rig: mock Dynamixel chain done: {} instruction packets, {} CRC errors in them",
+        chain.instructions(),
+        chain.decoder_stats().crc_errors
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn module(args: &ModuleArgs) -> anyhow::Result<ExitCode> {
@@ -95,16 +223,7 @@ fn module(args: &ModuleArgs) -> anyhow::Result<ExitCode> {
         "rig: mock module {} serving on {} at {} baud; point rig at that path",
         args.id, pty.path, args.baud
     );
-    let stop = Arc::new(AtomicBool::new(false));
-    if let Some(s) = args.seconds {
-        let stop = Arc::clone(&stop);
-        let d = Duration::try_from_secs_f64(s.max(0.0))
-            .map_err(|_| anyhow::anyhow!("--seconds {s} is not a duration rig can wait"))?;
-        std::thread::spawn(move || {
-            std::thread::sleep(d);
-            stop.store(true, Ordering::Relaxed);
-        });
-    }
+    let stop = stop_after(args.seconds)?;
     let stats = serve_serial(&mut module, &mut pty.master, &clock, &stop)
         .context("serving the mock module")?;
     eprintln!(
@@ -141,10 +260,44 @@ mod tests {
             "2",
         ])
         .expect("parses");
-        let MockCommand::Module(a) = cli.c;
+        let MockCommand::Module(a) = cli.c else {
+            panic!("not module: {:?}", cli.c);
+        };
         let c = a.config();
         assert_eq!((c.id, c.drift_ppm, c.drop_rate), (3, -25.0, 0.01));
         assert_eq!(a.seconds, Some(2.0));
         assert_eq!(c.baud, 115_200);
+    }
+
+    #[test]
+    fn dynamixel_knobs_parse_into_servos() {
+        let cli = Cli::try_parse_from([
+            "mock",
+            "dynamixel",
+            "--pty",
+            "--ids",
+            "1,2",
+            "--model",
+            "mx64",
+            "--baud",
+            "1000000",
+        ])
+        .expect("parses");
+        let MockCommand::Dynamixel(a) = cli.c else {
+            panic!("not dynamixel: {:?}", cli.c);
+        };
+        let servos = a.servos().unwrap();
+        assert_eq!(servos.len(), 2);
+        assert_eq!((servos[1].id, servos[1].baud), (2, 1_000_000));
+        let d = Cli::try_parse_from(["mock", "dynamixel"]).unwrap();
+        let MockCommand::Dynamixel(d) = d.c else {
+            panic!("not dynamixel");
+        };
+        assert_eq!((d.ids, d.baud), (vec![1, 2, 3, 4], 57_600));
+        let bad = Cli::try_parse_from(["mock", "dynamixel", "--baud", "12345"]).unwrap();
+        let MockCommand::Dynamixel(bad) = bad.c else {
+            panic!("not dynamixel");
+        };
+        assert!(bad.servos().is_err());
     }
 }

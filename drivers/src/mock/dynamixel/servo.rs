@@ -151,7 +151,8 @@ impl Servo {
         // Velocity Trajectory: a step to the goal, or a ramp at Profile Acceleration(108).
         let accel_raw = self.get(ct::PROFILE_ACCELERATION);
         let v0_traj = self.trajectory_rad_s;
-        self.trajectory_rad_s = if accel_raw == 0 {
+        // With torque off there is no profile: the shaft just coasts to rest.
+        self.trajectory_rad_s = if accel_raw == 0 || !torque {
             goal_rad_s
         } else {
             let a_rad_s2 =
