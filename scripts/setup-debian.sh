@@ -14,4 +14,4 @@ $SUDO apt-get install -y -qq --no-install-recommends \
   pkg-config make gcc libc6-dev python3 python3-venv >/dev/null
 cd "$(dirname "$0")/.."
 [ -x .venv/bin/python3 ] || python3 -m venv .venv
-.venv/bin/python3 -m pip install --quiet --disable-pip-version-check mcap mcap-ros2-support
+.venv/bin/python3 -m pip install --quiet --disable-pip-version-check mcap mcap-ros2-support dynamixel-sdk
