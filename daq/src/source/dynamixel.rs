@@ -17,6 +17,11 @@ pub const FULL_DUTY_RAD_S: f64 = 63.0 * 2.0 * std::f64::consts::PI / 60.0;
 /// Operating Mode(11) value for velocity control.
 const VELOCITY_MODE: u32 = 1;
 
+/// Return Delay Time(9) set at start-up: 0 instead of the factory 250 (500 µs), so each answer
+/// leaves at once; at 1 Mbps that is what lets a read of every servo fit a 5 ms tick
+/// (docs/dynamixel.md, "Timing on a real bus").
+pub const START_RETURN_DELAY: u8 = 0;
+
 /// One servo on a Dynamixel bus.
 pub struct DynamixelSource<P> {
     name: String,
@@ -29,7 +34,9 @@ pub struct DynamixelSource<P> {
 }
 
 impl<P: Port + Send> DynamixelSource<P> {
-    /// Ping servo `id` on `bus` (whose clock is `clock`), put it in velocity mode with torque on, and make its source for wheel `wheel`.
+    /// Ping servo `id` on `bus` (whose clock is `clock`), lower its Return Delay Time to
+    /// [`START_RETURN_DELAY`], put it in velocity mode with torque on, and make its source for
+    /// wheel `wheel`.
     pub fn open(
         name: &str,
         id: u8,
@@ -43,8 +50,10 @@ impl<P: Port + Send> DynamixelSource<P> {
             detail: e.to_string(),
         };
         let model = bus.model_of(id).map_err(open_err)?;
-        // Operating Mode can only change with the torque off; 1 is velocity control.
+        // Operating Mode and Return Delay Time are EEPROM: writable only with the torque off.
         bus.set_torque(id, false).map_err(open_err)?;
+        bus.set_return_delay_time(id, START_RETURN_DELAY)
+            .map_err(open_err)?;
         bus.write_item(id, ct::OPERATING_MODE, VELOCITY_MODE)
             .map_err(open_err)?;
         bus.set_torque(id, true).map_err(open_err)?;
