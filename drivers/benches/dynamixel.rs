@@ -3,7 +3,11 @@
 //! - codec: CRC alone (the baseline), encoding a 4-servo Sync Write, decoding one status
 //!   packet, and decoding a status packet full of header bytes (stuffing);
 //! - pty: requests to the mock chain over a real pseudo-terminal: Ping, one Read, four Reads
-//!   in a row vs one Sync Read of the same four servos, with the ratio printed at the end.
+//!   in a row vs one Sync Read of the same four servos, with the ratio printed at the end;
+//! - paced: the mock paced to the wire ([`Pacing::Wire`]), one Sync Read of present current and
+//!   velocity (6 bytes) from 2 and 4 servos at 57 600, 1 000 000 and 3 000 000 baud, with the
+//!   default Return Delay Time (250 = 500 µs) and lowered to 0, each printed beside the
+//!   wire-time arithmetic of `dynamixel::timing` and whether it fits a 5 ms tick.
 //!
 //! Run: `cargo bench -p rig-drivers --bench dynamixel -- --warm-up-time 1 --measurement-time 3`
 
@@ -15,8 +19,8 @@ use rig_clock::Clock;
 use rig_drivers::dynamixel::control_table as ct;
 use rig_drivers::dynamixel::crc::crc16;
 use rig_drivers::dynamixel::packet::{encode, Decoder, Instruction, Status, BROADCAST_ID};
-use rig_drivers::dynamixel::Bus;
-use rig_drivers::mock::dynamixel::{MockChain, ServoConfig};
+use rig_drivers::dynamixel::{timing, Bus, Model};
+use rig_drivers::mock::dynamixel::{MockChain, Pacing, ServoConfig};
 
 fn status_bytes(params: &[u8]) -> Vec<u8> {
     let mut out = Vec::new();
@@ -172,10 +176,51 @@ fn ratio() {
     );
 }
 
+/// The paced mock: measured Sync Read times beside the arithmetic.
+fn paced() {
+    const TICK: Duration = Duration::from_millis(5);
+    println!(
+        "paced: Sync Read of Present Current + Velocity (6 B), median of 41 on the monotonic clock"
+    );
+    println!("paced: baud      servos  RDT  measured    arithmetic  fits 5 ms");
+    for baud in [57_600u32, 1_000_000, 3_000_000] {
+        for n in [2u8, 4] {
+            for rdt in [250u8, 0] {
+                let clock = Clock::monotonic();
+                let servos = (1..=n)
+                    .map(|id| ServoConfig::mx64(id).with_baud(baud))
+                    .collect();
+                let (_chain, host) = MockChain::start_with(servos, Pacing::Wire, clock.clone())
+                    .expect("a pseudo-terminal");
+                let mut bus = Bus::new(host, clock)
+                    .with_timeout(Duration::from_secs(2))
+                    .with_baud(baud);
+                let ids: Vec<u8> = (1..=n).collect();
+                for &id in &ids {
+                    bus.set_model(id, Model::Mx64);
+                    bus.set_return_delay_time(id, rdt)
+                        .expect("return delay set");
+                }
+                let measured = median_per_call(41, 1, || {
+                    black_box(bus.sync_present_current_velocity(&ids).is_ok());
+                });
+                let wire = timing::read_transaction(baud, rdt, &vec![6; usize::from(n)]);
+                println!(
+                    "paced: {baud:<9} {n:<7} {rdt:<4} {:>8.3} ms {:>8.3} ms  {}",
+                    measured.as_secs_f64() * 1e3,
+                    wire.as_secs_f64() * 1e3,
+                    if wire <= TICK { "yes" } else { "no" }
+                );
+            }
+        }
+    }
+}
+
 fn main() {
     let mut c = Criterion::default().configure_from_args();
     codec(&mut c);
     pty(&mut c);
     c.final_summary();
     ratio();
+    paced();
 }
