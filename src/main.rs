@@ -35,8 +35,15 @@ enum Command {
     Recover(cmd::recover::Args),
     /// Watch a running recording's live stream, a line per second.
     Watch(cmd::watch::Args),
-    /// Record the built-in mock rig for 10 s (virtual time) and say where the file is.
+    /// The HIL demo: all five configurations on the built-in mock rig, recorded, compared, reported.
     Demo(cmd::demo::Args),
+    /// Hardware-in-the-loop runs: the model's commands replayed on the rig in lockstep.
+    #[command(subcommand)]
+    Hil(cmd::hil::HilCommand),
+    /// Align, compare and report measured against simulated currents (recordings or CSV).
+    Analyze(cmd::analyze::Args),
+    /// Rank configurations by the analytic hierarchy process (energy from measured runs).
+    Rank(cmd::rank::Args),
     /// Validate a rig.toml, including the ADS1115 scan plans against the tick period.
     CheckConfig(cmd::check_config::Args),
 }
@@ -105,6 +112,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Recover(args) => cmd::recover::run(args),
         Command::Watch(args) => cmd::watch::run(args),
         Command::Demo(args) => cmd::demo::run(args),
+        Command::Hil(c) => cmd::hil::run(c),
+        Command::Analyze(args) => cmd::analyze::run(args),
+        Command::Rank(args) => cmd::rank::run(args),
         Command::CheckConfig(args) => cmd::check_config::run(args),
     }
 }

@@ -6,6 +6,8 @@
 
 #[path = "e2e/cli.rs"]
 mod cli;
+#[path = "e2e/hil_cli.rs"]
+mod hil_cli;
 #[path = "../daq/tests/common/mod.rs"]
 mod python_probe;
 #[path = "e2e/real_time.rs"]

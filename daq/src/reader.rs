@@ -22,7 +22,9 @@ use mcap::records::Record;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use crate::error::{Error, Result};
-use crate::recorder::schema::{self, ClockRecord, GapRecord, HealthRecord, TimingRecord};
+use crate::recorder::schema::{
+    self, ClockRecord, EventRecord, GapRecord, HealthRecord, TimingRecord,
+};
 use crate::recorder::SessionAttachment;
 use crate::sample::{Sample, Topic};
 
@@ -48,6 +50,8 @@ pub struct Recording {
     pub timing: Vec<TimingRecord>,
     /// `/daq/gaps` records.
     pub gaps: Vec<GapRecord>,
+    /// `/daq/events` records (stop causes, moves, marks).
+    pub events: Vec<EventRecord>,
     /// `/link/<module>/health` records with their module name.
     pub health: Vec<(String, HealthRecord)>,
     /// `/link/<module>/clock` records with their module name.
@@ -83,6 +87,7 @@ enum Kind {
     JsonSample(Topic),
     Timing,
     Gap,
+    Event,
     Health(String),
     Clock(String),
     Other,
@@ -97,6 +102,9 @@ fn kind_of(topic: &str) -> Kind {
     }
     if topic == schema::GAPS_TOPIC {
         return Kind::Gap;
+    }
+    if topic == schema::EVENTS_TOPIC {
+        return Kind::Event;
     }
     let Some((module, leaf)) = topic.strip_prefix("/link/").and_then(|r| r.split_once('/')) else {
         return Kind::Other;
@@ -117,6 +125,8 @@ pub enum Item {
     Timing(TimingRecord),
     /// A `/daq/gaps` record.
     Gap(GapRecord),
+    /// A `/daq/events` record.
+    Event(EventRecord),
     /// A `/link/<module>/health` record with its module name.
     Health(String, HealthRecord),
     /// A `/link/<module>/clock` record with its module name.
@@ -167,6 +177,7 @@ pub fn for_each(path: impl AsRef<Path>, mut visit: impl FnMut(Item) -> Result<()
                     }
                     Kind::Timing => Item::Timing(serde_json::from_slice(&data).map_err(json)?),
                     Kind::Gap => Item::Gap(serde_json::from_slice(&data).map_err(json)?),
+                    Kind::Event => Item::Event(serde_json::from_slice(&data).map_err(json)?),
                     Kind::Health(m) => {
                         Item::Health(m.clone(), serde_json::from_slice(&data).map_err(json)?)
                     }
@@ -206,6 +217,10 @@ pub fn read(path: impl AsRef<Path>) -> Result<Recording> {
             Item::Gap(g) => {
                 rec.gaps.push(g);
                 schema::GAPS_TOPIC.to_string()
+            }
+            Item::Event(e) => {
+                rec.events.push(e);
+                schema::EVENTS_TOPIC.to_string()
             }
             Item::Health(m, h) => {
                 let topic = schema::health_topic(&m);

@@ -31,8 +31,8 @@ use std::time::Duration;
 pub enum Quantity {
     /// Measured motor current (`/wheel/<n>/current`).
     Current = 0,
-    /// Simulated motor current from the model (`/wheel/<n>/current_sim`).
-    CurrentSim = 1,
+    /// Simulated motor current from the model (`/wheel/<n>/simulated`).
+    Simulated = 1,
     /// The command sent to the drive module (`/wheel/<n>/command`).
     Command = 2,
     /// Measured wheel speed (`/wheel/<n>/speed`).
@@ -45,7 +45,7 @@ impl Quantity {
     /// Every quantity, in `repr` order.
     pub const ALL: [Quantity; 5] = [
         Quantity::Current,
-        Quantity::CurrentSim,
+        Quantity::Simulated,
         Quantity::Command,
         Quantity::Speed,
         Quantity::BusVoltage,
@@ -55,7 +55,7 @@ impl Quantity {
     pub fn topic_suffix(self) -> &'static str {
         match self {
             Quantity::Current => "current",
-            Quantity::CurrentSim => "current_sim",
+            Quantity::Simulated => "simulated",
             Quantity::Command => "command",
             Quantity::Speed => "speed",
             Quantity::BusVoltage => "bus_voltage",
@@ -182,8 +182,8 @@ mod tests {
             }
         }
         assert_eq!(
-            Topic::new(1, Quantity::CurrentSim).name(),
-            "/wheel/1/current_sim"
+            Topic::new(1, Quantity::Simulated).name(),
+            "/wheel/1/simulated"
         );
         assert_eq!(Topic::parse("/wheel/256/current"), None);
         assert_eq!(Topic::parse("/wheel/1/torque"), None);

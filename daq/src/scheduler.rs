@@ -56,6 +56,18 @@ impl Default for SchedulerOptions {
     }
 }
 
+/// CPU time the calling thread has used so far (`CLOCK_THREAD_CPUTIME_ID`), for a tick's CPU
+/// cost; `None` where the OS does not tell it.
+pub fn thread_cpu_time() -> Option<Duration> {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer and reads nothing else.
+    let r = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    (r == 0).then(|| Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32))
+}
+
 /// One tick handed out by [`Scheduler::wait_next`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Tick {

@@ -6,6 +6,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use rig_clock::Clock;
+use rig_daq::command::{Playback, WheelCommand};
 use rig_daq::config::RigConfig;
 use rig_daq::daemon::{self, DaemonError, RecordOptions, Rig, RigSource, StopFlag};
 use rig_daq::reader::{self, End};
@@ -21,10 +22,8 @@ period_ms = 5
 supply_v = 12.0
 
 [command]
-profile = "square"
+profile = "constant"
 duty = 0.5
-straight_s = 0.1
-turn_s = 0.05
 
 [[module]]
 name = "m1"
@@ -53,7 +52,7 @@ struct Counting {
     wheel: u8,
     fail_every: Option<u64>,
     stop_at: Option<(u64, StopFlag)>,
-    commands: Vec<(u64, f64)>,
+    commands: Vec<(u64, WheelCommand)>,
     stopped: bool,
 }
 
@@ -73,8 +72,8 @@ impl Source for Counting {
     fn name(&self) -> &str {
         "counting"
     }
-    fn command(&mut self, tick: &Tick, duty: f64) -> Result<(), SourceError> {
-        self.commands.push((tick.index, duty));
+    fn command(&mut self, tick: &Tick, command: WheelCommand) -> Result<(), SourceError> {
+        self.commands.push((tick.index, command));
         Ok(())
     }
     fn poll(&mut self, tick: &Tick, out: &mut Vec<Sample>) -> Result<(), SourceError> {
@@ -143,10 +142,20 @@ fn options(dir: &Path, duration_ms: u64) -> RecordOptions {
 fn what_the_sources_yield_is_what_the_file_holds() {
     let dir = tempfile::tempdir().unwrap();
     let clock = Clock::virtual_clock();
-    let summary = daemon::record(
+    // Straights of 20 ticks, turns of 10 in which wheel 2 runs backwards, as a commander plays
+    // them.
+    let rows = (0..200u64)
+        .map(|k| {
+            let turn = matches!(k % 30, 20..=29);
+            let w2 = if turn { -0.5 } else { 0.5 };
+            vec![WheelCommand::Duty(0.5), WheelCommand::Duty(w2)]
+        })
+        .collect();
+    let summary = daemon::record_with(
         &config(),
         rig(&clock, vec![Counting::new(1), Counting::new(2)]),
         options(dir.path(), 1000),
+        &mut Playback { rows },
     )
     .unwrap();
     // 1 s at 5 ms: 200 ticks; per tick 2 currents + 2 commands.
@@ -165,7 +174,7 @@ fn what_the_sources_yield_is_what_the_file_holds() {
         (w1[123].tick, w1[123].raw, w1[123].value),
         (123, 123, 0.123)
     );
-    // The square profile: straights of 20 ticks, turns of 10; in a turn wheel 2 runs backwards.
+    // What the commander said, tick for tick, on each wheel's command topic.
     let cmd = |wheel, tick: usize| {
         rec.samples_of(Topic::new(wheel, Quantity::Command))
             .nth(tick)

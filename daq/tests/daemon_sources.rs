@@ -5,6 +5,7 @@ use std::time::Duration;
 
 use rig_clock::Clock;
 use rig_daq::calibration::Calibration;
+use rig_daq::command::WheelCommand;
 use rig_daq::sample::{Quantity, Sample, Topic, Unit};
 use rig_daq::scheduler::Tick;
 use rig_daq::source::{
@@ -127,8 +128,8 @@ fn a_module_stream_becomes_calibrated_samples_with_gaps_counted() {
     assert_eq!(source.samples_per_tick(), 0);
 
     // The tick's command reaches the module with the tick and the duty in 1/10000.
-    source.command(&tick(42), 0.5).unwrap();
-    source.command(&tick(43), -2.0).unwrap();
+    source.command(&tick(42), WheelCommand::Duty(0.5)).unwrap();
+    source.command(&tick(43), WheelCommand::Duty(-2.0)).unwrap();
     source.stop().unwrap();
     let mut got = Vec::new();
     while let Some(f) = module.recv(Duration::ZERO).unwrap() {
@@ -315,7 +316,7 @@ fn a_dynamixel_gets_velocity_from_duty_and_reports_present_current() {
     assert_eq!(chain.table(4, ct::OPERATING_MODE), Some(1));
     assert_eq!(chain.table(4, ct::TORQUE_ENABLE), Some(1));
 
-    source.command(&tick(0), 0.5).unwrap();
+    source.command(&tick(0), WheelCommand::Duty(0.5)).unwrap();
     let goal = Model::Mx64.velocity_raw(0.5 * FULL_DUTY_RAD_S).unwrap();
     assert_eq!(chain.table(4, ct::GOAL_VELOCITY), Some(goal as u32));
     // Long after the 50 ms lag the shaft turns at the goal: the mock draws 0.1 A + 0.05 A/(rad/s).

@@ -23,7 +23,7 @@ period_ms = 5
 supply_v = 12.0
 
 [command]
-profile = "square"
+profile = "constant"
 duty = 0.5
 
 [[module]]
@@ -140,7 +140,9 @@ fn run_source(ticks: u64, mute: bool) -> ModuleSource<ModuleLink> {
             lateness: Duration::ZERO,
             missed_before: 0,
         };
-        source.command(&tick, 0.2).unwrap();
+        source
+            .command(&tick, rig_daq::command::WheelCommand::Duty(0.2))
+            .unwrap();
         source.poll(&tick, &mut out).unwrap();
     }
     source

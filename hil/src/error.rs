@@ -10,6 +10,30 @@ pub type Result<T> = std::result::Result<T, HilError>;
 /// Everything that can go wrong in the model, with the numbers that explain it.
 #[derive(Debug, thiserror::Error)]
 pub enum HilError {
+    /// A setting of a run (mock robot, replay, open loop) is out of range or inconsistent.
+    #[error("{0}")]
+    Invalid(String),
+    /// The rig could not run or record (a device, the output folder, the recorder).
+    #[error(transparent)]
+    Rig(#[from] rig_daq::daemon::DaemonError),
+    /// A device of the rig could not be opened.
+    #[error(transparent)]
+    Source(#[from] rig_daq::source::SourceError),
+    /// A recording could not be read.
+    #[error(transparent)]
+    Recording(#[from] rig_daq::error::Error),
+    /// A CSV file (a replayed export) is malformed.
+    #[error("{}:{line}:{column}: {message}", path.display())]
+    Csv {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column (character position in the line).
+        column: usize,
+        /// What is wrong.
+        message: String,
+    },
     /// A file could not be read or written.
     #[error("cannot access {path}")]
     Io {

@@ -108,6 +108,11 @@ impl Motor {
     /// speed, the current follows, and the output torque results.
     pub fn step(&mut self, command_rad_s: Scalar, speed_rad_s: Scalar) -> MotorOutput {
         let voltage = self.drive_voltage_v(command_rad_s, speed_rad_s);
+        self.step_voltage(voltage, speed_rad_s)
+    }
+
+    /// Advance one step with `voltage` on the winding (an open-loop PWM duty × supply), V.
+    pub fn step_voltage(&mut self, voltage: Scalar, speed_rad_s: Scalar) -> MotorOutput {
         let m = &self.params;
         let steady_a =
             (voltage - self.output_back_emf_v_s_per_rad() * speed_rad_s) / m.resistance_ohm;
@@ -124,6 +129,19 @@ impl Motor {
             motor_current_a: self.current_a,
             current_a: drawn_a + m.idle_current_a,
             motor_voltage_v: voltage,
+        }
+    }
+
+    /// Advance one step with the output off: the winding current decays through the driver's
+    /// freewheel path and none is drawn from the supply but the electronics' idle current.
+    pub fn step_off(&mut self, speed_rad_s: Scalar) -> MotorOutput {
+        self.current_a *= self.decay;
+        self.error_integral_rad = 0.0;
+        MotorOutput {
+            torque_nm: self.output_torque_nm(speed_rad_s),
+            motor_current_a: self.current_a,
+            current_a: self.params.idle_current_a,
+            motor_voltage_v: 0.0,
         }
     }
 

@@ -5,8 +5,8 @@ use std::io::Write;
 
 use crate::dynamics::Body;
 use crate::kinematics::{Kinematics, Mobility, Twist};
-use crate::motor::{Motor, MotorOutput};
 use crate::params::Params;
+use crate::robot::{Robot, WheelDrive};
 use crate::trajectory::{Motion, RateLimiter, Trajectory};
 use crate::{HilError, Result, Scalar};
 
@@ -149,7 +149,6 @@ pub const MAX_DURATION_S: Scalar = 3600.0;
 pub struct Simulator {
     params: Params,
     kinematics: Kinematics,
-    body: Body,
     trajectory: Trajectory,
 }
 
@@ -178,11 +177,11 @@ impl Simulator {
                 });
             }
         }
-        let body = Body::new(params, &kinematics)?;
+        // Built once here so that a body the parameters cannot make is refused before a run.
+        Body::new(params, &kinematics)?;
         Ok(Self {
             params: params.clone(),
             kinematics,
-            body,
             trajectory: trajectory.clone(),
         })
     }
@@ -225,52 +224,38 @@ impl Simulator {
                 })
                 .collect(),
         };
-        let mut motors: Vec<Motor> = (0..n)
-            .map(|_| Motor::new(&p.motor, &p.drive, step_s))
-            .collect();
+        let mut robot = Robot::new(p)?;
         let mut limiter = RateLimiter::new(
             self.trajectory.acceleration_m_s2,
             self.trajectory.yaw_acceleration_rad_s2,
         );
-        let mut twist_body = Twist::zeros();
-        let mut pose_world = Twist::zeros();
         let mut commands = vec![0.0; n];
-        let mut speeds = vec![0.0; n];
-        let mut outputs = vec![MotorOutput::default(); n];
-        let mut ground_torques = vec![0.0; n];
+        let mut drives = vec![WheelDrive::Off; n];
         let supply = p.motor.supply_voltage_v;
         for step in 0..=total_steps {
             let t_s = step as Scalar * step_s;
             let setpoint = self.trajectory.setpoint(t_s);
             let command = limiter.step(&setpoint, step_s);
             self.kinematics.inverse_into(&command, &mut commands);
-            self.kinematics.inverse_into(&twist_body, &mut speeds);
-            let mut force = self.body.ground_load_into(
-                &self.kinematics,
-                &twist_body,
-                &speeds,
-                &mut ground_torques,
-            );
-            for i in 0..n {
-                outputs[i] = motors[i].step(commands[i], speeds[i]);
-                let wheel_torque = outputs[i].torque_nm - self.body.rolling_torque_nm(speeds[i])
-                    + ground_torques[i];
-                force += self.kinematics.inverse_rows()[i] * wheel_torque;
+            for (d, c) in drives.iter_mut().zip(&commands) {
+                *d = WheelDrive::Speed(*c);
             }
+            robot.step(&drives)?;
             if step % steps_per_tick == 0 {
                 series.time_s.push(t_s);
                 series.twist_command_body.push(command);
-                series.twist_body.push(twist_body);
-                series.pose_world.push(pose_world);
+                series.twist_body.push(robot.sampled_twist_body());
+                series.pose_world.push(robot.sampled_pose_world());
                 series.motion.push(Motion::of(&command));
                 series
                     .cruising
                     .push(command == setpoint && setpoint != Twist::zeros());
-                for (w, (o, (c, s))) in series
-                    .wheels
-                    .iter_mut()
-                    .zip(outputs.iter().zip(commands.iter().zip(&speeds)))
-                {
+                for (w, (o, (c, s))) in series.wheels.iter_mut().zip(
+                    robot
+                        .outputs()
+                        .iter()
+                        .zip(commands.iter().zip(robot.wheel_speeds_rad_s())),
+                ) {
                     w.speed_command_rad_s.push(*c);
                     w.speed_rad_s.push(*s);
                     w.torque_nm.push(o.torque_nm);
@@ -279,22 +264,6 @@ impl Simulator {
                     w.power_w.push(supply * o.current_a);
                     w.motor_voltage_v.push(o.motor_voltage_v);
                 }
-            }
-            force -= self.body.bias_wrench(&twist_body);
-            twist_body += self.body.acceleration(&force) * step_s;
-            // Semi-implicit Euler: the pose moves with the updated twist.
-            let (s, c) = pose_world.z.sin_cos();
-            pose_world += Twist::new(
-                c * twist_body.x - s * twist_body.y,
-                s * twist_body.x + c * twist_body.y,
-                twist_body.z,
-            ) * step_s;
-            if !(twist_body.iter().all(|v| v.is_finite())) {
-                return Err(HilError::Diverged {
-                    configuration: p.name.clone(),
-                    time_s: t_s,
-                    step_s,
-                });
             }
         }
         Ok(series)

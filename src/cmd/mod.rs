@@ -1,8 +1,11 @@
 //! One module per subcommand: its clap `Args` and a `run` returning the exit code.
 
+pub mod analyze;
 pub mod check_config;
 pub mod demo;
+pub mod hil;
 pub mod mock;
+pub mod rank;
 pub mod record;
 pub mod recover;
 pub mod sensors;

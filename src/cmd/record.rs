@@ -167,8 +167,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let _signals = SignalGuard::install(stop.clone()).context("cannot install signal handlers")?;
     let virtual_time = args.virtual_time.then_some(true);
     let clock = daemon::clock_for(&config, virtual_time);
+    // The open-loop profile from the configuration's kinematics, the same motion `rig hil run`
+    // replays.
+    let mut commander = rig_hil::lockstep::OpenLoop::for_config(&config)?;
     let rig = daemon::open_rig(&config, clock)?;
-    let summary = daemon::record(
+    let summary = daemon::record_with(
         &config,
         rig,
         RecordOptions {
@@ -184,6 +187,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             rotate_every: args.rotate_every,
             ..RecordOptions::default()
         },
+        &mut commander,
     )
     .map_err(|e| with_hint(e, &out_dir))?;
     for r in &summary.recovered {

@@ -23,7 +23,7 @@ pub struct Args {
     /// timed twists (`t_s,vx_m_s,vy_m_s,wz_rad_s`) or waypoints (`t_s,x_m,y_m,yaw_rad`).
     #[arg(long, default_value = "square")]
     pub path: String,
-    /// Write the series per tick: `.csv`, or `.mcap` (a rig recording with `/wheel/<n>/current_sim`,
+    /// Write the series per tick: `.csv`, or `.mcap` (a rig recording with `/wheel/<n>/simulated`,
     /// `command` and `speed` topics). With --all, the configuration name is added to the
     /// file name (`sim.csv` → `sim-diff2.csv`).
     #[arg(long)]
@@ -118,7 +118,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Write a simulated run as a rig recording: per wheel `/wheel/<n>/current_sim` (A),
+/// Write a simulated run as a rig recording: per wheel `/wheel/<n>/simulated` (A),
 /// `/wheel/<n>/command` and `/wheel/<n>/speed` (rad/s), wheels numbered from 1 as in rig.toml,
 /// stamped with the tick and the tick's time on a virtual clock; the parameters are attached.
 fn write_mcap(series: &rig_hil::Series, params: &Params, path: &Path) -> anyhow::Result<()> {
@@ -151,7 +151,7 @@ fn write_mcap(series: &rig_hil::Series, params: &Params, path: &Path) -> anyhow:
         for (k, wheel) in series.wheels.iter().enumerate() {
             let n = u8::try_from(k + 1).context("more than 255 wheels")?;
             let values = [
-                (Quantity::CurrentSim, wheel.current_a[tick], Unit::Ampere),
+                (Quantity::Simulated, wheel.current_a[tick], Unit::Ampere),
                 (
                     Quantity::Command,
                     wheel.speed_command_rad_s[tick],
@@ -266,9 +266,7 @@ mod tests {
         use rig_daq::sample::{Quantity, Topic};
         for (k, wheel) in series.wheels.iter().enumerate() {
             let n = (k + 1) as u8;
-            let current: Vec<_> = rec
-                .samples_of(Topic::new(n, Quantity::CurrentSim))
-                .collect();
+            let current: Vec<_> = rec.samples_of(Topic::new(n, Quantity::Simulated)).collect();
             assert_eq!(current.len(), series.len());
             for (tick, s) in current.iter().enumerate() {
                 assert_eq!(s.tick, tick as u64);

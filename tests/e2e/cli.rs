@@ -1,35 +1,53 @@
 //! `rig demo`, `rig check-config`, and `rig record` refusing what it cannot open.
 
-use std::path::Path;
-
 use crate::util::{repo, rig, run};
 
 #[test]
-fn demo_records_and_says_where_and_what() {
+fn demo_runs_the_hil_square_of_all_five_configurations_and_reports() {
     let dir = tempfile::tempdir().unwrap();
     let out = run(rig().arg("demo").arg("--out").arg(dir.path()));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    let file_line = stdout
-        .lines()
-        .find(|l| l.trim_start().starts_with("file "))
-        .unwrap();
-    let file = file_line.trim_start()["file ".len()..]
-        .trim_start()
-        .split(" (")
-        .next()
-        .unwrap();
-    assert!(Path::new(file).starts_with(dir.path()) && Path::new(file).exists());
+    for name in ["diff2", "diff4", "omni3", "omni4", "mecanum4"] {
+        let file = dir.path().join(format!("hil-{name}-square.mcap"));
+        assert!(file.exists(), "{name}: no {}", file.display());
+        assert!(
+            stdout.contains(&format!("{name}: lag ")),
+            "{name} missing from:\n{stdout}"
+        );
+    }
     for needle in [
-        "/wheel/1/current",
-        "/wheel/2/command",
-        "/daq/timing",
-        "wheel 1: mean",
+        "stopped: path finished",
+        "mean error",
+        "energy per configuration",
+        "report.md",
         "Foxglove",
-        "python3",
-        "2000 ticks of 5 ms",
     ] {
         assert!(stdout.contains(needle), "{needle} missing from:\n{stdout}");
     }
+    let report = std::fs::read_to_string(dir.path().join("report/report.md")).unwrap();
+    assert!(
+        report.contains("mecanum4") && report.contains("energy.svg"),
+        "{report}"
+    );
+}
+
+#[test]
+fn demo_writes_to_the_users_cache_folder_by_default() {
+    let home = tempfile::tempdir().unwrap();
+    let out = run(rig()
+        .args(["demo", "--only", "diff2"])
+        .env_remove("XDG_CACHE_HOME")
+        .env("HOME", home.path()));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let file = home.path().join(".cache/rig/demo/hil-diff2-square.mcap");
+    assert!(file.exists(), "{stdout}");
+    // A second run in the same place replaces its own files.
+    run(rig()
+        .args(["demo", "--only", "diff2"])
+        .env_remove("XDG_CACHE_HOME")
+        .env("HOME", home.path()));
+    let e = rig().args(["demo", "--only", "diff3"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&e.stderr).contains("unknown configuration `diff3`"));
 }
 
 #[test]

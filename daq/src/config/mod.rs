@@ -355,6 +355,9 @@ pub struct WheelConfig {
     pub calibration: Calibration,
     /// The calibration file it came from, if any (attached to recordings).
     pub calibration_file: Option<CalibrationFile>,
+    /// A measured current (magnitude, calibrated A) above which every motor is stopped at once
+    /// (`max_current_a` in the `[[wheel]]` table); `None`: no limit.
+    pub max_current_a: Option<f64>,
 }
 
 impl RigConfig {

@@ -112,6 +112,8 @@ pub(super) struct RawWheel {
     #[serde(default)]
     pub module: Option<Spanned<String>>,
     pub current: Spanned<RawCurrent>,
+    #[serde(default)]
+    pub max_current_a: Option<Spanned<f64>>,
 }
 
 #[derive(Debug, Deserialize)]

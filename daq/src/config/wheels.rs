@@ -160,6 +160,21 @@ pub(super) fn wheels(
                 channels.insert(key, line_of(cx, key_span));
             }
         }
+        let max_current_a = w.max_current_a.as_ref().and_then(|m| {
+            let x = *m.get_ref();
+            if x.is_finite() && x > 0.0 && x <= 1000.0 {
+                Some(x)
+            } else {
+                cx.err(
+                    m.span(),
+                    format!(
+                        "max_current_a (the current that stops every motor) must be within \
+                         0…1000 A and above 0, got {x}"
+                    ),
+                );
+                None
+            }
+        });
         if let (Some(n), Some(module), Some((current, _)), Some(calibration)) =
             (n, module, sensor, calibration)
         {
@@ -169,6 +184,7 @@ pub(super) fn wheels(
                 current,
                 calibration,
                 calibration_file,
+                max_current_a,
             });
         }
     }

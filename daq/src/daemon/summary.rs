@@ -28,6 +28,83 @@ impl Drops {
     }
 }
 
+/// Why a run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StopCause {
+    /// The duration asked for was reached.
+    Duration,
+    /// The commander had nothing more to command (a replay reached its end).
+    Finished,
+    /// A signal (SIGINT, SIGTERM) asked for a stop.
+    Signal(i32),
+    /// The caller asked for a stop.
+    Requested,
+    /// Writing the file failed (a full disk); the file is finished as far as it got.
+    WriterFailed,
+    /// A drive module's link failed (an unplugged cable, a vanished port).
+    LinkLost {
+        /// The module's name.
+        module: String,
+        /// What the link said.
+        detail: String,
+    },
+    /// A wheel's measured current went above its `max_current_a`.
+    OverCurrent {
+        /// Wheel number.
+        wheel: u32,
+        /// The current measured, A.
+        current_a: f64,
+        /// The limit, A.
+        limit_a: f64,
+    },
+    /// A sensor that had been answering gave no current for this many ticks.
+    SensorSilent {
+        /// Wheel number.
+        wheel: u32,
+        /// Ticks without a current.
+        ticks: u64,
+    },
+}
+
+impl StopCause {
+    /// True for the causes that stop the motors because something went wrong.
+    pub fn is_fault(&self) -> bool {
+        matches!(
+            self,
+            StopCause::WriterFailed
+                | StopCause::LinkLost { .. }
+                | StopCause::OverCurrent { .. }
+                | StopCause::SensorSilent { .. }
+        )
+    }
+}
+
+impl fmt::Display for StopCause {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StopCause::Duration => write!(f, "duration reached"),
+            StopCause::Finished => write!(f, "path finished"),
+            StopCause::Signal(s) => write!(f, "signal {s}"),
+            StopCause::Requested => write!(f, "stop requested"),
+            StopCause::WriterFailed => write!(f, "writing the file failed"),
+            StopCause::LinkLost { module, detail } => {
+                write!(f, "link to module {module} lost: {detail}")
+            }
+            StopCause::OverCurrent {
+                wheel,
+                current_a,
+                limit_a,
+            } => write!(
+                f,
+                "over-current on wheel {wheel}: {current_a:+.3} A beyond its max_current_a {limit_a} A"
+            ),
+            StopCause::SensorSilent { wheel, ticks } => {
+                write!(f, "the current sensor of wheel {wheel} gave nothing for {ticks} ticks")
+            }
+        }
+    }
+}
+
 /// What a finished recording did. `Display` is the one-line summary.
 #[derive(Clone, Debug)]
 pub struct RecordSummary {
@@ -54,6 +131,12 @@ pub struct RecordSummary {
     /// Per wheel (by number), the current samples outside the span its calibration file's
     /// reference points covered (`valid_a`): extrapolated values. Only wheels with some.
     pub outside_calibration: Vec<(u32, u64)>,
+    /// Why it ended.
+    pub stop: StopCause,
+    /// 99th percentile of a tick's work (commands, polls, hand-off), on the rig's clock.
+    pub work_p99: Duration,
+    /// The tick thread's CPU time per tick, where the OS tells it.
+    pub cpu_per_tick: Option<Duration>,
 }
 
 /// A module's drift as the summary shows it: `+40.0 ppm`, or `n/a (4 syncs)` while its round
@@ -89,6 +172,29 @@ impl fmt::Display for RecordSummary {
             d.behind,
             self.timing.lateness_p99.as_secs_f64() * 1e3,
         )?;
+        if !self.virtual_time {
+            write!(
+                f,
+                ", tick work p99 {:.3} ms",
+                self.work_p99.as_secs_f64() * 1e3
+            )?;
+            if let Some(cpu) = self.cpu_per_tick {
+                let period = self.timing.period.as_secs_f64();
+                let share = if period > 0.0 {
+                    100.0 * cpu.as_secs_f64() / period
+                } else {
+                    0.0
+                };
+                write!(
+                    f,
+                    ", CPU {:.0} µs a tick ({share:.1} % of a core)",
+                    cpu.as_secs_f64() * 1e6
+                )?;
+            }
+        }
+        if self.stop.is_fault() {
+            write!(f, "; STOPPED: {}", self.stop)?;
+        }
         if !self.clocks.is_empty() {
             let drifts: Vec<String> = self
                 .clocks
@@ -148,6 +254,9 @@ mod tests {
             virtual_time: true,
             clocks,
             outside_calibration: Vec::new(),
+            stop: StopCause::Duration,
+            work_p99: Duration::ZERO,
+            cpu_per_tick: None,
         }
     }
 

@@ -29,6 +29,8 @@ pub(super) struct Batch {
     pub timing: Option<TimingStats>,
     pub health: Vec<(String, LinkHealth)>,
     pub clock: Vec<(String, ClockEstimate)>,
+    /// Events (`kind`, `text`) at this tick: moves, marks, the stop's cause.
+    pub events: Vec<(String, String)>,
     /// The closing statistics after the last tick: written into the file being written, never
     /// the reason for a flush or a new file.
     pub closing: bool,
@@ -190,6 +192,9 @@ pub(super) fn write_batch(rec: &mut Recorder, batch: &Batch) -> Result<(), Error
     }
     for (module, clock) in &batch.clock {
         rec.write_clock(module, batch.tick, clock)?;
+    }
+    for (kind, text) in &batch.events {
+        rec.write_event(batch.tick, kind, text)?;
     }
     Ok(())
 }

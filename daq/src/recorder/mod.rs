@@ -77,7 +77,7 @@ use crate::scheduler::{Gap, TimingStats};
 use crate::timesync::ClockEstimate;
 use file::{Track, TrackedFile};
 use open::{add_sample_channel, stop_error, Flushed};
-use schema::{ClockRecord, GapRecord, HealthRecord, LinkHealth, TimingRecord};
+use schema::{ClockRecord, EventRecord, GapRecord, HealthRecord, LinkHealth, TimingRecord};
 
 /// Schema ids of one file.
 #[derive(Debug, Clone, Copy)]
@@ -87,6 +87,7 @@ struct Schemas {
     gap: u16,
     health: u16,
     clock: u16,
+    event: u16,
 }
 
 /// The file being written.
@@ -259,13 +260,34 @@ impl Recorder {
         self.write_json(channel, now, &record)
     }
 
+    /// Record an event on `/daq/events` (its channel is added with the first event).
+    pub fn write_event(&mut self, tick: u64, kind: &str, text: &str) -> Result<()> {
+        let now = self.clock.now();
+        let record = EventRecord {
+            tick,
+            host_time_ns: as_ns(now),
+            kind: kind.to_string(),
+            text: text.to_string(),
+        };
+        let schema = self.file()?.schemas.event;
+        let channel = self.topic_channel(schema, schema::EVENTS_TOPIC.to_string(), None)?;
+        self.write_json(channel, now, &record)
+    }
+
     /// The channel of a `/link/<module>/…` topic, added on first use.
     fn module_channel(&mut self, schema: u16, topic: String, module: &str) -> Result<u16> {
+        self.topic_channel(schema, topic, Some(module))
+    }
+
+    /// The channel of a JSON topic added on first use, with its module's name if it has one.
+    fn topic_channel(&mut self, schema: u16, topic: String, module: Option<&str>) -> Result<u16> {
         let f = self.file()?;
         if let Some(&id) = f.module_channels.get(&topic) {
             return Ok(id);
         }
-        let meta = BTreeMap::from([("module".to_string(), module.to_string())]);
+        let meta = module
+            .map(|m| BTreeMap::from([("module".to_string(), m.to_string())]))
+            .unwrap_or_default();
         let r = f.writer.add_channel(schema, &topic, "json", &meta);
         let id = self.check(r)?;
         if let Some(f) = self.current.as_mut() {

@@ -78,6 +78,11 @@ impl Recorder {
                     "jsonschema",
                     schema::CLOCK_JSON_SCHEMA.as_bytes(),
                 )?,
+                event: writer.add_schema(
+                    "rig.Event",
+                    "jsonschema",
+                    schema::EVENT_JSON_SCHEMA.as_bytes(),
+                )?,
             };
             let none = BTreeMap::new();
             let timing = writer.add_channel(schemas.timing, schema::TIMING_TOPIC, "json", &none)?;

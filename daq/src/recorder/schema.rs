@@ -164,6 +164,26 @@ pub const TIMING_TOPIC: &str = "/daq/timing";
 /// Topic of missed-tick gaps.
 pub const GAPS_TOPIC: &str = "/daq/gaps";
 
+/// Topic of session events: stop causes, moves of a path, marks a person made.
+pub const EVENTS_TOPIC: &str = "/daq/events";
+
+/// A `/daq/events` message: something that happened at a tick.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EventRecord {
+    /// The tick it happened at.
+    pub tick: u64,
+    /// Host time on the rig clock, ns.
+    pub host_time_ns: u64,
+    /// What kind of event: `stop` (why the run ended), `move` (a path's move began), `mark`
+    /// (a person marked the moment), `fault` (a module reported one).
+    pub kind: String,
+    /// What happened, in words.
+    pub text: String,
+}
+
+/// JSON Schema of [`EventRecord`].
+pub const EVENT_JSON_SCHEMA: &str = r#"{"title":"rig.Event","description":"Something that happened at a tick: a stop and its cause, a move of the path, a mark","type":"object","properties":{"tick":{"type":"integer"},"host_time_ns":{"type":"integer"},"kind":{"type":"string"},"text":{"type":"string"}},"required":["tick","host_time_ns","kind","text"]}"#;
+
 /// The topic of a link's health, `/link/<module>/health`.
 pub fn health_topic(module: &str) -> String {
     format!("/link/{module}/health")

@@ -6,6 +6,7 @@ use rig_drivers::dynamixel::{Bus, Port};
 
 use super::{Source, SourceError};
 use crate::calibration::Calibration;
+use crate::command::WheelCommand;
 use crate::recorder::schema::LinkHealth;
 use crate::sample::{Quantity, Sample, Topic, Unit};
 use crate::scheduler::Tick;
@@ -81,8 +82,13 @@ impl<P: Port + Send> Source for DynamixelSource<P> {
         &self.name
     }
 
-    fn command(&mut self, _tick: &Tick, duty: f64) -> Result<(), SourceError> {
-        let v = duty.clamp(-1.0, 1.0) * FULL_DUTY_RAD_S;
+    fn command(&mut self, _tick: &Tick, command: WheelCommand) -> Result<(), SourceError> {
+        // A servo in velocity mode: a duty is a fraction of the speed at full duty.
+        let v = match command {
+            WheelCommand::Stop => 0.0,
+            WheelCommand::Duty(d) => d.clamp(-1.0, 1.0) * FULL_DUTY_RAD_S,
+            WheelCommand::Speed(w) => w,
+        };
         self.bus
             .set_goal_velocity_rad_s(self.id, v)
             .map_err(|e| self.err(e))

@@ -23,6 +23,7 @@ pub use module::{
     ModuleChannel, ModuleSource, IDENTIFY_TIMEOUT, IDENTIFY_TRIES, SERIAL_IDENTIFY_WINDOW,
 };
 
+use crate::command::WheelCommand;
 use crate::recorder::schema::LinkHealth;
 use crate::sample::Sample;
 use crate::scheduler::Tick;
@@ -75,9 +76,8 @@ pub trait Source: Send {
     /// A short name for logs and health topics (a module name, `adc0`, ...).
     fn name(&self) -> &str;
 
-    /// Command the wheel this source drives (drive modules only; others ignore it). `duty` is
-    /// −1…1 of full scale.
-    fn command(&mut self, _tick: &Tick, _duty: f64) -> Result<(), SourceError> {
+    /// Command the wheel this source drives (drive modules only; others ignore it).
+    fn command(&mut self, _tick: &Tick, _command: WheelCommand) -> Result<(), SourceError> {
         Ok(())
     }
 

@@ -12,6 +12,7 @@ use rig_drivers::link::{
 
 use super::{Source, SourceError};
 use crate::calibration::Calibration;
+use crate::command::WheelCommand;
 use crate::recorder::schema::LinkHealth;
 use crate::sample::{Quantity, Sample, Topic, Unit};
 use crate::scheduler::Tick;
@@ -284,7 +285,7 @@ impl<L: Link + Send> Source for ModuleSource<L> {
         &self.name
     }
 
-    fn command(&mut self, tick: &Tick, duty: f64) -> Result<(), SourceError> {
+    fn command(&mut self, tick: &Tick, command: WheelCommand) -> Result<(), SourceError> {
         // Before the COMMAND, so the request does not wait behind it on the wire: the sooner the
         // module answers, the sooner the reply is back before the next poll, ahead of a SAMPLE.
         // A TIME_SYNC that cannot be sent must not cost the COMMAND: the COMMAND's own send
@@ -292,11 +293,20 @@ impl<L: Link + Send> Source for ModuleSource<L> {
         if let Err(e) = self.sync_request(tick) {
             tracing::debug!(module = %self.name, "TIME_SYNC: {e}");
         }
+        let (mode, value) = match command {
+            WheelCommand::Stop => (Mode::Duty, 0),
+            WheelCommand::Duty(d) => (Mode::Duty, (d.clamp(-1.0, 1.0) * 10_000.0).round() as i16),
+            // mrad/s on the wire: ±32.767 rad/s, beyond any wheel this protocol drives.
+            WheelCommand::Speed(w) => (
+                Mode::Speed,
+                (w * 1000.0).round().clamp(-32_767.0, 32_767.0) as i16,
+            ),
+        };
         let message = Message::Command(Command {
             // The wire tick is 32 bits: at 5 ms it wraps after 248 days.
             tick: tick.index as u32,
-            mode: Mode::Duty,
-            value: (duty.clamp(-1.0, 1.0) * 10_000.0).round() as i16,
+            mode,
+            value,
         });
         self.link
             .send(self.id, &message)
@@ -340,7 +350,8 @@ impl<L: Link + Send> Source for ModuleSource<L> {
                     token,
                     module_time_us,
                 } => {
-                    let recv = self.clock.now();
+                    // When its bytes arrived, not when this poll read them.
+                    let recv = self.link.arrived_at().unwrap_or_else(|| self.clock.now());
                     self.sync_reply(token, module_time_us, recv);
                 }
                 Message::Fault { code, detail } => {

@@ -48,6 +48,13 @@ pub trait Link {
     fn recv(&mut self, timeout: Duration) -> Result<Option<Frame>>;
     /// Health counters so far.
     fn counters(&self) -> Counters;
+    /// The host time the frame `recv` last returned arrived, where the link knows it better
+    /// than the caller's clock after `recv` (a link that queues frames with their arrival
+    /// times); `None`: take the time `recv` returned. A `TIME_SYNC_REPLY` is stamped with it, so
+    /// a reply read a tick after it arrived does not read as a round trip a tick long.
+    fn arrived_at(&self) -> Option<Duration> {
+        None
+    }
 }
 
 impl<L: Link + ?Sized> Link for Box<L> {
@@ -59,6 +66,9 @@ impl<L: Link + ?Sized> Link for Box<L> {
     }
     fn counters(&self) -> Counters {
         (**self).counters()
+    }
+    fn arrived_at(&self) -> Option<Duration> {
+        (**self).arrived_at()
     }
 }
 

@@ -445,12 +445,32 @@ pub fn find_lags(
     max_lag: usize,
     step_s: f64,
 ) -> Result<(Vec<LagEstimate>, LagEstimate)> {
+    find_lags_with(names, pairs, max_lag, step_s, true)
+}
+
+/// [`find_lags`]; unless `strict`, a wheel whose own peak cannot be trusted (a wheel whose
+/// current repeats itself along the path) gets a NaN lag instead of refusing the run: the
+/// overall lag, from every wheel's correlation together, is what the comparison uses.
+pub fn find_lags_with(
+    names: &[&str],
+    pairs: &[(&[f64], &[f64])],
+    max_lag: usize,
+    step_s: f64,
+    strict: bool,
+) -> Result<(Vec<LagEstimate>, LagEstimate)> {
     let correlations = cross_correlations(pairs, max_lag);
     let mut estimates = Vec::with_capacity(pairs.len());
     let mut total = vec![0.0; 2 * max_lag + 1];
     for (k, c) in correlations.iter().enumerate() {
         let name = names.get(k).copied().unwrap_or("?");
-        estimates.push(peak_lag(c, step_s, name)?);
+        estimates.push(match peak_lag(c, step_s, name) {
+            Ok(e) => e,
+            Err(e) if strict => return Err(e),
+            Err(_) => LagEstimate {
+                lag_s: f64::NAN,
+                peak: f64::NAN,
+            },
+        });
         for (t, v) in total.iter_mut().zip(c) {
             *t += v / pairs.len() as f64;
         }
@@ -466,7 +486,9 @@ pub fn align(wheels: &[WheelPair], max_lag_s: f64) -> Result<Alignment> {
 
 /// Find each wheel's lag and the overall lag (the maximum of the mean of the wheels'
 /// correlations), and shift each measurement by the overall lag, or by its own when
-/// `per_wheel_lag`. Every wheel must give a trustworthy correlation peak on its own.
+/// `per_wheel_lag`. With `per_wheel_lag` every wheel must give a trustworthy correlation peak
+/// on its own; without, a wheel that does not gets a NaN lag (`null` in JSON) and the overall
+/// peak must be trustworthy.
 pub fn align_with(wheels: &[WheelPair], max_lag_s: f64, per_wheel_lag: bool) -> Result<Alignment> {
     if !(max_lag_s.is_finite() && max_lag_s > 0.0) {
         return Err(AnalysisError::OutOfRange {
@@ -540,7 +562,7 @@ pub fn align_with(wheels: &[WheelPair], max_lag_s: f64, per_wheel_lag: bool) -> 
         .map(|g| (g.measured_a.as_slice(), g.simulated_overlap()))
         .collect();
     let names: Vec<&str> = wheels.iter().map(|w| w.name.as_str()).collect();
-    let (estimates, overall) = find_lags(&names, &pairs, max_lag, step_s)?;
+    let (estimates, overall) = find_lags_with(&names, &pairs, max_lag, step_s, per_wheel_lag)?;
     let lags: Vec<WheelLag> = names
         .iter()
         .zip(&estimates)

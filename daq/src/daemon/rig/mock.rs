@@ -11,7 +11,7 @@ use rig_drivers::mock::ads1115::MockAds1115;
 use rig_drivers::mock::bus::MockBus;
 use rig_drivers::mock::ina219::MockIna219;
 use rig_drivers::mock::module::serve::ModuleLink;
-use rig_drivers::mock::module::{MockModule, ModuleConfig as MockModuleConfig};
+use rig_drivers::mock::module::{DcMotor, MockModule, ModuleConfig as MockModuleConfig, Plant};
 use rig_drivers::mock::signal::{Acs712Model, Signal};
 use rig_drivers::scan::I2cTiming;
 
@@ -41,16 +41,42 @@ fn test_current(n: u32) -> Signal {
     )
 }
 
+/// What the mock drive modules of a rig drive instead of their own DC motor: one plant per
+/// wheel (a mock robot's wheels, coupled through its body), handed in by whoever builds the rig
+/// (`rig_hil::mock_robot`), so this crate never depends on the model.
+#[derive(Default)]
+pub struct MockPlants {
+    /// Per wheel position (the config's wheel order), the plant its module drives; `None`
+    /// keeps the module's own DC motor.
+    pub plants: Vec<Option<Box<dyn Plant>>>,
+    /// The modules' own command-to-current lag, ms, when they drive these plants (a plant that
+    /// models its own lag wants 0).
+    pub module_lag_ms: f64,
+}
+
+impl std::fmt::Debug for MockPlants {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MockPlants")
+            .field(
+                "plants",
+                &self.plants.iter().filter(|p| p.is_some()).count(),
+            )
+            .field("module_lag_ms", &self.module_lag_ms)
+            .finish()
+    }
+}
+
 /// The mock parts of one rig.
 pub(super) struct MockRig {
     clock: Clock,
     /// One bus for every mock chip.
     bus: MockBus,
     period_us: u32,
+    plants: MockPlants,
 }
 
 impl MockRig {
-    pub fn new(config: &RigConfig, clock: &Clock) -> Result<Self, SourceError> {
+    pub fn new(config: &RigConfig, clock: &Clock, plants: MockPlants) -> Result<Self, SourceError> {
         // On the virtual clock the bus charges each transaction's 400 kHz wire time to the
         // clock, so scans take their real length. On the host clock it does not: there the
         // charge would be a sleep per transaction, and each sleep overshoots by ~0.1 ms, which
@@ -64,11 +90,16 @@ impl MockRig {
             clock: clock.clone(),
             bus,
             period_us: u32::try_from(config.period.as_micros()).unwrap_or(u32::MAX),
+            plants,
         })
     }
 
-    /// The in-process link to mock module `m`.
-    pub fn module_link(&mut self, m: &ModuleConfig) -> Result<ModuleLink, SourceError> {
+    /// The in-process link to mock module `m`, which drives the wheel at `position`.
+    pub fn module_link(
+        &mut self,
+        m: &ModuleConfig,
+        position: Option<usize>,
+    ) -> Result<ModuleLink<Box<dyn Plant>>, SourceError> {
         let Transport::Mock {
             seed,
             drop_rate,
@@ -81,7 +112,7 @@ impl MockRig {
                 detail: "not a mock module".into(),
             });
         };
-        let config = MockModuleConfig {
+        let mut config = MockModuleConfig {
             id: m.id,
             seed,
             drop_rate,
@@ -90,11 +121,22 @@ impl MockRig {
             sample_period_us: self.period_us,
             ..MockModuleConfig::default()
         };
-        let module =
-            MockModule::new(config, self.clock.clone()).map_err(|e| SourceError::Open {
+        let given = position
+            .and_then(|p| self.plants.plants.get_mut(p))
+            .and_then(Option::take);
+        let plant: Box<dyn Plant> = match given {
+            Some(p) => {
+                config.lag_ms = self.plants.module_lag_ms;
+                p
+            }
+            None => Box::new(DcMotor::new(config.motor)),
+        };
+        let module = MockModule::with_plant(config, self.clock.clone(), plant).map_err(|e| {
+            SourceError::Open {
                 device: format!("mock module {}", m.name),
                 detail: e.to_string(),
-            })?;
+            }
+        })?;
         Ok(ModuleLink::new(module, self.clock.clone()))
     }
 

@@ -33,7 +33,17 @@ pub struct RigSource {
 /// Open every device `config` names, on `clock`: drive modules first (in file order), then the
 /// ADS1115s, then the INA219s. Mock modules and mock-bus chips are made here, on the same clock.
 pub fn open_rig(config: &RigConfig, clock: Clock) -> Result<Rig, SourceError> {
-    let mut mocks = mock::MockRig::new(config, &clock)?;
+    open_rig_with(config, clock, mock::MockPlants::default())
+}
+
+/// [`open_rig`], with the mock modules driving `plants` (a mock robot's wheels) instead of their
+/// own DC motors.
+pub fn open_rig_with(
+    config: &RigConfig,
+    clock: Clock,
+    plants: mock::MockPlants,
+) -> Result<Rig, SourceError> {
+    let mut mocks = mock::MockRig::new(config, &clock, plants)?;
     let mut sources = Vec::new();
     for (i, m) in config.modules.iter().enumerate() {
         // The first wheel (in file order) on this module is the one its command drives.
@@ -52,7 +62,7 @@ pub fn open_rig(config: &RigConfig, clock: Clock) -> Result<Rig, SourceError> {
                 _ => None,
             })
             .collect();
-        let source = open_module(config, m, channels, &clock, &mut mocks)?;
+        let source = open_module(config, m, drives, channels, &clock, &mut mocks)?;
         sources.push(RigSource { source, drives });
     }
     for (i, a) in config.ads1115.iter().enumerate() {
@@ -148,6 +158,7 @@ pub fn open_rig(config: &RigConfig, clock: Clock) -> Result<Rig, SourceError> {
 fn open_module(
     config: &RigConfig,
     m: &ModuleConfig,
+    drives: Option<usize>,
     channels: Vec<ModuleChannel>,
     clock: &Clock,
     mocks: &mut mock::MockRig,
@@ -196,7 +207,7 @@ fn open_module(
             )?)
         }
         Transport::Mock { .. } => {
-            let link = mocks.module_link(m)?;
+            let link = mocks.module_link(m, drives)?;
             Box::new(ModuleSource::open(
                 &m.name,
                 m.id,

@@ -197,7 +197,11 @@ impl MockModule<DcMotor> {
 
 impl<P: Plant> MockModule<P> {
     /// A module driving any [`Plant`].
-    pub fn with_plant(config: ModuleConfig, clock: Clock, plant: P) -> Result<Self, ModuleError> {
+    pub fn with_plant(
+        config: ModuleConfig,
+        clock: Clock,
+        mut plant: P,
+    ) -> Result<Self, ModuleError> {
         if config.id >= BROADCAST {
             return Err(ModuleError::BadId(config.id));
         }
@@ -220,6 +224,7 @@ impl<P: Plant> MockModule<P> {
         adc.into_continuous().map_err(adc_err)?;
         adc.select_channel(config.channel()).map_err(adc_err)?;
         let now = clock.now();
+        plant.start_at(now);
         // Stray conversion, one with the old mux, one with the new: then codes are good
         // (with the oscillator at its slowest, −10 %).
         let adc_ready =

@@ -26,6 +26,24 @@ pub trait Plant: Send {
     fn step(&mut self, drive: Drive, dt_s: f64) -> f64;
     /// Wheel speed now, rad/s (for tests and logs).
     fn wheel_rad_s(&self) -> f64;
+    /// The host time the module starts stepping the plant from (its first `step` begins
+    /// there): for a plant shared by several modules, which must put their steps on one time
+    /// line. Plants of their own ignore it.
+    fn start_at(&mut self, _host: std::time::Duration) {}
+}
+
+impl<P: Plant + ?Sized> Plant for Box<P> {
+    fn step(&mut self, drive: Drive, dt_s: f64) -> f64 {
+        (**self).step(drive, dt_s)
+    }
+
+    fn wheel_rad_s(&self) -> f64 {
+        (**self).wheel_rad_s()
+    }
+
+    fn start_at(&mut self, host: std::time::Duration) {
+        (**self).start_at(host)
+    }
 }
 
 /// Parameters of [`DcMotor`]. Defaults: a 12 V gear motor (30:1) on a 50 mm wheel carrying a

@@ -97,7 +97,10 @@ pub struct ModuleLink<P: Plant = super::DcMotor> {
     module_line_free: Duration,
     host_dec: Decoder,
     module_dec: Decoder,
-    host_frames: VecDeque<Frame>,
+    /// Decoded frames for the host with the time their last byte arrived.
+    host_frames: VecDeque<(Duration, Frame)>,
+    /// Arrival time of the frame `recv` returned last.
+    last_arrival: Option<Duration>,
     scratch: Vec<Outgoing>,
     /// Silence the module (it goes on running but sends nothing): a module that stops answering.
     pub mute: bool,
@@ -127,6 +130,7 @@ impl<P: Plant> ModuleLink<P> {
             host_dec: Decoder::new(),
             module_dec: Decoder::new(),
             host_frames: VecDeque::new(),
+            last_arrival: None,
             scratch: Vec::new(),
             mute: false,
         }
@@ -193,7 +197,8 @@ impl<P: Plant> Link for ModuleLink<P> {
     fn recv(&mut self, timeout: Duration) -> Result<Option<Frame>> {
         let deadline = self.clock.now() + timeout;
         loop {
-            if let Some(f) = self.host_frames.pop_front() {
+            if let Some((at, f)) = self.host_frames.pop_front() {
+                self.last_arrival = Some(at);
                 return Ok(Some(f));
             }
             let now = self.clock.now();
@@ -202,8 +207,9 @@ impl<P: Plant> Link for ModuleLink<P> {
                 if *at > now {
                     break;
                 }
-                if let Some((_, bytes)) = self.to_host.pop_front() {
-                    self.host_frames.extend(self.host_dec.frames(&bytes));
+                if let Some((at, bytes)) = self.to_host.pop_front() {
+                    self.host_frames
+                        .extend(self.host_dec.frames(&bytes).map(|f| (at, f)));
                 }
             }
             if !self.host_frames.is_empty() {
@@ -227,6 +233,10 @@ impl<P: Plant> Link for ModuleLink<P> {
 
     fn counters(&self) -> Counters {
         *self.host_dec.counters()
+    }
+
+    fn arrived_at(&self) -> Option<Duration> {
+        self.last_arrival
     }
 }
 

@@ -1,0 +1,615 @@
+//! The one tick loop: open → tick → finish, driven by every caller (see the module docs above).
+//!
+//! Inside a tick, in this order: wait for the deadline; ask the [`Commander`] for every wheel's
+//! command; send every drive module its command (all of them before any poll, so every module
+//! gets tick k's command at the same point of the tick); poll every source; check the safety
+//! limits; hand the batch to the sink. Stopping is one place too: [`TickLoop::finish`] stops
+//! every motor before it touches the file, whatever ended the run.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use rig_clock::Clock;
+
+use super::sink::Sink;
+use super::summary::{Drops, RecordSummary, StopCause};
+use super::writer::{Batch, Handoff};
+use super::{recording_path, recover_unfinished, session, DaemonError, RecordOptions, Rig};
+use super::{Recovered, SNAPSHOTS_PER_S, STATS_EVERY_S};
+use crate::command::{Commander, TickContext, WheelCommand};
+use crate::config::RigConfig;
+use crate::recorder::{Recorder, RecorderOptions, Rotate};
+use crate::sample::{Quantity, Sample, Topic};
+use crate::scheduler::{Scheduler, SchedulerOptions, Tick};
+use crate::source::SourceError;
+use crate::stream::{Message, Publisher, Snapshot, StreamServer, WheelSnapshot};
+
+/// Ticks without a current from a sensor that had been answering before a HIL run (with
+/// `stop_on_fault`) stops: 100 ms at 5 ms, long enough for a module's frame to be lost twice.
+const SILENT_TICKS: u64 = 20;
+
+/// What [`TickLoop::tick`] did.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TickOutcome {
+    /// A tick ran; call again.
+    Continue,
+    /// The run is over (the cause is in the summary); call [`TickLoop::finish`].
+    Stopped(StopCause),
+}
+
+/// The tick loop of one recording. See the module docs.
+pub struct TickLoop {
+    config: RigConfig,
+    rig: Rig,
+    options: RecordOptions,
+    clock: Clock,
+    virtual_time: bool,
+    path: PathBuf,
+    recovered: Vec<Recovered>,
+    stream: Option<StreamServer>,
+    publisher: Option<Publisher>,
+    writer: Option<Sink>,
+    scheduler: Scheduler,
+    stats_every: u64,
+    snapshot_every: u64,
+    total_ticks: Option<u64>,
+    polled_per_tick: u64,
+    wheel_numbers: Vec<u32>,
+    commands: Vec<WheelCommand>,
+    drops: Drops,
+    samples_sent: u64,
+    latest: Vec<Option<Sample>>,
+    /// Per wheel, the tick of its last current sample.
+    last_current_tick: Vec<Option<u64>>,
+    calibrated_span: Vec<Option<(f64, f64)>>,
+    outside: Vec<u64>,
+    start: Duration,
+    last_tick: u64,
+    ran_any: bool,
+    stop: Option<StopCause>,
+    /// Events for the next batch (`kind`, `text`).
+    events: Vec<(String, String)>,
+    /// The commander's description at the last tick, to log a line when it changes.
+    last_described: Option<String>,
+    /// Thread CPU time at the first tick, and wall time spent inside ticks.
+    cpu_start: Option<Duration>,
+    work: hdrhistogram::Histogram<u64>,
+}
+
+impl TickLoop {
+    /// Make the output folder (salvaging what a killed recording left there), serve the live
+    /// stream, create the first file and the scheduler: tick 0 is due one period after this.
+    pub fn open(
+        config: &RigConfig,
+        rig: Rig,
+        options: RecordOptions,
+    ) -> Result<TickLoop, DaemonError> {
+        let virtual_time = rig.clock.is_virtual();
+        if virtual_time && options.duration.is_none() {
+            return Err(DaemonError::VirtualTimeNeedsDuration);
+        }
+        let out_dir = options
+            .out_dir
+            .clone()
+            .unwrap_or_else(|| config.output_dir.clone());
+        std::fs::create_dir_all(&out_dir).map_err(|error| DaemonError::OutputDir {
+            path: out_dir.clone(),
+            error,
+        })?;
+        let recovered = recover_unfinished(&out_dir)?;
+        let path = match &options.file_name {
+            Some(name) => out_dir.join(name),
+            None => recording_path(&out_dir),
+        };
+        // The stream first, before any file exists.
+        let stream = if options.stream && config.stream.enabled {
+            let socket = options
+                .socket
+                .clone()
+                .or_else(|| config.stream.socket.clone())
+                .unwrap_or_else(crate::stream::default_socket_path);
+            // The recording matters more than watching it: a stream that cannot be served (a
+            // folder others can enter, another recording on the socket) is logged, not fatal.
+            match StreamServer::bind(&socket) {
+                Ok(server) => {
+                    tracing::info!(socket = %socket.display(), "live stream");
+                    Some(server)
+                }
+                Err(e) => {
+                    tracing::warn!("no live stream: {e}");
+                    None
+                }
+            }
+        } else {
+            None
+        };
+        let clock = rig.clock.clone();
+        let mut meta = session(config, virtual_time);
+        for (k, v) in &options.session_extra {
+            meta = meta.with_extra(k.clone(), v.clone());
+        }
+        meta.attachments.extend(options.attachments.iter().cloned());
+        let recorder = Recorder::create(
+            &path,
+            &clock,
+            RecorderOptions {
+                session: meta,
+                clock_epoch_unix_ns: options.clock_epoch_unix_ns,
+                rotate: Rotate {
+                    max_bytes: options.rotate_bytes.or(config.recording.rotate_bytes),
+                    max_duration: options.rotate_every.or(config.recording.rotate_every),
+                },
+                ..RecorderOptions::default()
+            },
+        )?;
+        tracing::info!(file = %path.display(), virtual_time, "recording");
+        let writer = Sink::new(recorder, virtual_time).map_err(|error| DaemonError::Setup {
+            what: "recorder thread",
+            error,
+        })?;
+        let publisher = stream.as_ref().map(StreamServer::publisher);
+        if options.realtime && !virtual_time {
+            // After the other threads exist, so only the tick thread runs SCHED_FIFO.
+            let grant = crate::scheduler::request_realtime(80);
+            tracing::info!(?grant, "realtime");
+        }
+        // Made last: tick 0 is due one period from now.
+        let scheduler =
+            match Scheduler::new(clock.clone(), config.period, SchedulerOptions::default()) {
+                Ok(s) => s,
+                Err(e) => {
+                    // Finish the (empty) file rather than leave it unfinished.
+                    writer.finish()?;
+                    return Err(e.into());
+                }
+            };
+        let period_s = config.period.as_secs_f64();
+        let n = config.wheels.len();
+        // Per wheel, the calibrated currents its calibration file's points covered: a calibration
+        // rises, so a value outside them is a raw current outside `valid_a`, extrapolated.
+        let calibrated_span = config
+            .wheels
+            .iter()
+            .map(|w| {
+                let (lo, hi) = w.calibration_file.as_ref()?.valid_a?;
+                Some((w.calibration.apply(lo), w.calibration.apply(hi)))
+            })
+            .collect();
+        Ok(TickLoop {
+            stats_every: ((STATS_EVERY_S / period_s).round() as u64).max(1),
+            snapshot_every: ((1.0 / SNAPSHOTS_PER_S / period_s).round() as u64).max(1),
+            total_ticks: options
+                .duration
+                .map(|d| (d.as_secs_f64() / period_s).round() as u64),
+            polled_per_tick: rig
+                .sources
+                .iter()
+                .map(|s| u64::from(s.source.samples_per_tick()))
+                .sum(),
+            wheel_numbers: config.wheels.iter().map(|w| w.n).collect(),
+            commands: vec![WheelCommand::Stop; n],
+            drops: Drops::default(),
+            samples_sent: 0,
+            latest: vec![None; n],
+            last_current_tick: vec![None; n],
+            calibrated_span,
+            outside: vec![0; n],
+            start: clock.now(),
+            last_tick: 0,
+            ran_any: false,
+            stop: None,
+            events: Vec::new(),
+            last_described: None,
+            cpu_start: None,
+            // 1 µs … 10 s, 3 significant figures: a tick's work time.
+            work: hdrhistogram::Histogram::new_with_bounds(1, 10_000_000, 3).map_err(|e| {
+                DaemonError::Setup {
+                    what: "work histogram",
+                    error: std::io::Error::other(e.to_string()),
+                }
+            })?,
+            config: config.clone(),
+            rig,
+            options,
+            clock,
+            virtual_time,
+            path,
+            recovered,
+            stream,
+            publisher,
+            writer: Some(writer),
+            scheduler,
+        })
+    }
+
+    /// The wheel numbers, in the config's order: the slots of a commander's output.
+    pub fn wheels(&self) -> &[u32] {
+        &self.wheel_numbers
+    }
+
+    /// The scheduler (its statistics so far).
+    pub fn scheduler(&self) -> &Scheduler {
+        &self.scheduler
+    }
+
+    /// The latest calibrated current sample per wheel (config order).
+    pub fn latest(&self) -> &[Option<Sample>] {
+        &self.latest
+    }
+
+    /// Record an event (`kind`, `text`) with the next tick's batch: a mark, a note.
+    pub fn event(&mut self, kind: &str, text: impl Into<String>) {
+        self.events.push((kind.to_string(), text.into()));
+    }
+
+    /// Ask the run to stop after this tick (a person pressed stop, a caller's own limit).
+    pub fn request_stop(&mut self, cause: StopCause) {
+        self.stop.get_or_insert(cause);
+    }
+
+    /// Run one tick with `commander`'s commands. Returns [`TickOutcome::Stopped`] once the run
+    /// is over: the duration is reached, the commander has finished, a stop was asked for, the
+    /// writer failed, or (with `stop_on_fault`) a safety limit tripped.
+    pub fn tick(&mut self, commander: &mut dyn Commander) -> TickOutcome {
+        if let Some(cause) = self.stop_cause_before() {
+            return TickOutcome::Stopped(cause);
+        }
+        let tick = self.scheduler.wait_next();
+        if self.total_ticks.is_some_and(|total| tick.index >= total) {
+            return TickOutcome::Stopped(self.stop.get_or_insert(StopCause::Duration).clone());
+        }
+        if let Some(cause) = self.stop_cause_before() {
+            return TickOutcome::Stopped(cause);
+        }
+        let woke = self.clock.now();
+        if self.cpu_start.is_none() {
+            self.cpu_start = crate::scheduler::thread_cpu_time();
+        }
+        self.last_tick = tick.index;
+        self.ran_any = true;
+        self.drops.missed_ticks += tick.missed_before * self.polled_per_tick;
+        let t = tick.deadline.saturating_sub(self.start);
+        let cx = TickContext {
+            index: tick.index,
+            t,
+            host_time: woke,
+        };
+        let Some(writer) = self.writer.as_mut() else {
+            return TickOutcome::Stopped(StopCause::WriterFailed);
+        };
+        let mut samples = writer.buffer();
+        commander.command(&cx, &mut self.commands, &mut samples);
+        if let Some(d) = commander.describe(&cx) {
+            if self.last_described.as_deref() != Some(d.as_str()) {
+                tracing::info!(tick = tick.index, "{d}");
+                self.events.push(("move".into(), d.clone()));
+                self.last_described = Some(d);
+            }
+        }
+        self.send_commands(&tick, &mut samples);
+        self.poll_sources(&tick, &mut samples);
+        self.check_currents(&tick, &samples);
+        if commander.finished(&cx) {
+            self.stop.get_or_insert(StopCause::Finished);
+        }
+        self.hand_off(&tick, t, samples);
+        let worked = self.clock.now().saturating_sub(woke);
+        let _ = self.work.record((worked.as_micros() as u64).max(1));
+        TickOutcome::Continue
+    }
+
+    /// Why the run must stop before the next tick, if it must.
+    fn stop_cause_before(&mut self) -> Option<StopCause> {
+        let done = self
+            .total_ticks
+            .is_some_and(|total| self.ran_any && self.last_tick + 1 >= total);
+        if done {
+            self.stop.get_or_insert(StopCause::Duration);
+        }
+        if let Some(signal) = self.options.stop.signal() {
+            self.stop.get_or_insert(StopCause::Signal(signal));
+        } else if self.options.stop.is_raised() {
+            self.stop.get_or_insert(StopCause::Requested);
+        }
+        if self.writer.as_ref().is_none_or(Sink::has_failed) {
+            self.stop.get_or_insert(StopCause::WriterFailed);
+        }
+        self.stop.clone()
+    }
+
+    fn send_commands(&mut self, tick: &Tick, samples: &mut Vec<Sample>) {
+        let now = self.clock.now();
+        for rs in &mut self.rig.sources {
+            let Some(position) = rs.drives else { continue };
+            let command = self.commands[position];
+            if let Err(e) = rs.source.command(tick, command) {
+                tracing::warn!("tick {}: {e}", tick.index);
+                if self.options.stop_on_fault {
+                    self.stop.get_or_insert(StopCause::LinkLost {
+                        module: rs.source.name().to_string(),
+                        detail: e.to_string(),
+                    });
+                }
+            }
+            let (value, raw, unit) = command.recorded();
+            samples.push(Sample {
+                topic: Topic::new(wheel_topic(self.wheel_numbers[position]), Quantity::Command),
+                tick: tick.index,
+                host_time: now,
+                device_time_us: None,
+                sequence: None,
+                raw,
+                value,
+                unit,
+            });
+        }
+    }
+
+    fn poll_sources(&mut self, tick: &Tick, samples: &mut Vec<Sample>) {
+        for rs in &mut self.rig.sources {
+            if let Err(e) = rs.source.poll(tick, samples) {
+                self.drops.bus_errors += u64::from(rs.source.samples_per_tick().max(1));
+                tracing::warn!("tick {}: {e}", tick.index);
+                if self.options.stop_on_fault && matches!(e, SourceError::Link { .. }) {
+                    self.stop.get_or_insert(StopCause::LinkLost {
+                        module: rs.source.name().to_string(),
+                        detail: e.to_string(),
+                    });
+                }
+            }
+        }
+    }
+
+    /// Latest values, calibration span, over-current and silent sensors.
+    fn check_currents(&mut self, tick: &Tick, samples: &[Sample]) {
+        for s in samples {
+            if s.topic.quantity != Quantity::Current {
+                continue;
+            }
+            let Some(i) = self
+                .wheel_numbers
+                .iter()
+                .position(|&n| wheel_topic(n) == s.topic.wheel)
+            else {
+                continue;
+            };
+            self.latest[i] = Some(*s);
+            self.last_current_tick[i] = Some(tick.index);
+            if let Some((lo, hi)) = self.calibrated_span[i] {
+                if !(lo..=hi).contains(&s.value) {
+                    if self.outside[i] == 0 {
+                        tracing::warn!(
+                            "wheel {}: {:.3} A is outside the {lo:.3} … {hi:.3} A its \
+                             calibration file covered (extrapolated; counted in the summary)",
+                            self.wheel_numbers[i],
+                            s.value
+                        );
+                    }
+                    self.outside[i] += 1;
+                }
+            }
+            if let Some(limit_a) = self.config.wheels[i].max_current_a {
+                if s.value.abs() > limit_a {
+                    self.stop.get_or_insert(StopCause::OverCurrent {
+                        wheel: self.wheel_numbers[i],
+                        current_a: s.value,
+                        limit_a,
+                    });
+                }
+            }
+        }
+        if self.options.stop_on_fault {
+            for (i, last) in self.last_current_tick.iter().enumerate() {
+                if let Some(last) = *last {
+                    let silent = tick.index.saturating_sub(last);
+                    if silent >= SILENT_TICKS {
+                        self.stop.get_or_insert(StopCause::SensorSilent {
+                            wheel: self.wheel_numbers[i],
+                            ticks: silent,
+                        });
+                    }
+                }
+            }
+        }
+    }
+
+    fn hand_off(&mut self, tick: &Tick, t: Duration, samples: Vec<Sample>) {
+        let stats_due = tick.index % self.stats_every == self.stats_every - 1;
+        let n_samples = samples.len() as u64;
+        let batch = Batch {
+            tick: tick.index,
+            samples,
+            gap: tick.gap(),
+            timing: stats_due.then(|| self.scheduler.stats()),
+            health: if stats_due {
+                health(&self.rig)
+            } else {
+                Vec::new()
+            },
+            clock: if stats_due {
+                clocks(&self.rig)
+            } else {
+                Vec::new()
+            },
+            events: std::mem::take(&mut self.events),
+            closing: false,
+        };
+        let Some(writer) = self.writer.as_mut() else {
+            return;
+        };
+        match writer.send(batch) {
+            Handoff::Queued => self.samples_sent += n_samples,
+            Handoff::Dropped(n) => self.drops.behind += n as u64,
+            Handoff::WriterGone => {
+                self.stop.get_or_insert(StopCause::WriterFailed);
+            }
+        }
+        if stats_due {
+            let st = self.scheduler.stats();
+            // A progress line every 10 s at info (journald), every second at debug.
+            let every_10s = (tick.index / self.stats_every) % 10 == 9;
+            let (tick_no, dropped) = (tick.index, self.drops.total());
+            let p99_us = st.lateness_p99.as_micros() as u64;
+            if every_10s {
+                tracing::info!(
+                    tick = tick_no,
+                    samples = self.samples_sent,
+                    dropped,
+                    lateness_p99_us = p99_us,
+                    missed_ticks = st.missed,
+                    "progress"
+                );
+            } else {
+                tracing::debug!(
+                    tick = tick_no,
+                    samples = self.samples_sent,
+                    dropped,
+                    lateness_p99_us = p99_us,
+                    "progress"
+                );
+            }
+        }
+        if let Some(p) = &self.publisher {
+            if tick.index % self.snapshot_every == 0 {
+                // The file now: a rotation moves it on.
+                let file = writer
+                    .current_file()
+                    .unwrap_or_else(|| self.path.clone())
+                    .display()
+                    .to_string();
+                let st = self.scheduler.stats();
+                p.publish(Message::Snapshot(Snapshot {
+                    tick: tick.index,
+                    t_s: t.as_secs_f64(),
+                    samples: self.samples_sent,
+                    dropped: self.drops.total(),
+                    missed_ticks: st.missed,
+                    lateness_p99_us: st.lateness_p99.as_secs_f64() * 1e6,
+                    wheels: self
+                        .wheel_numbers
+                        .iter()
+                        .zip(&self.latest)
+                        .map(|(&n, s)| WheelSnapshot {
+                            n,
+                            current_a: s.map_or(0.0, |s| s.value),
+                            raw: s.map_or(0, |s| s.raw),
+                        })
+                        .collect(),
+                    file,
+                }));
+            }
+        }
+    }
+
+    /// Stop every motor, write the closing statistics and the stop's cause, finish the file(s)
+    /// and say what was recorded.
+    pub fn finish(mut self) -> Result<RecordSummary, DaemonError> {
+        // Motors off before anything else.
+        for rs in &mut self.rig.sources {
+            if let Err(e) = rs.source.stop() {
+                tracing::warn!("{}: stop: {e}", rs.source.name());
+            }
+        }
+        let cpu = match (self.cpu_start, crate::scheduler::thread_cpu_time()) {
+            (Some(a), Some(b)) => Some(b.saturating_sub(a)),
+            _ => None,
+        };
+        let stop = self.stop.clone().unwrap_or(StopCause::Requested);
+        if stop.is_fault() {
+            tracing::error!("stopped every motor: {stop}");
+        }
+        let rig = &self.rig;
+        self.drops.bus_errors += rig
+            .sources
+            .iter()
+            .map(|s| s.source.failed_reads())
+            .sum::<u64>();
+        self.drops.sequence_gaps = rig
+            .sources
+            .iter()
+            .filter_map(|s| s.source.health())
+            .map(|h| h.dropped)
+            .sum();
+        let timing = self.scheduler.stats();
+        let mut events = std::mem::take(&mut self.events);
+        events.push(("stop".into(), stop.to_string()));
+        // Final statistics, so the file's last /daq/timing and health records match the summary.
+        let final_batch = Batch {
+            tick: self.last_tick,
+            samples: Vec::new(),
+            gap: None,
+            timing: Some(timing),
+            health: health(rig),
+            clock: clocks(rig),
+            events,
+            closing: true,
+        };
+        let clocks = clocks(rig);
+        let Some(mut writer) = self.writer.take() else {
+            return Err(DaemonError::Setup {
+                what: "recorder",
+                error: std::io::Error::other("the recorder is gone"),
+            });
+        };
+        // Losing this to a full queue would only lose statistics the summary line repeats.
+        let _ = writer.send(final_batch);
+        let file_summary = writer.finish()?;
+        let ticks = if self.ran_any { self.last_tick + 1 } else { 0 };
+        let summary = RecordSummary {
+            files: file_summary.files.iter().map(|f| f.path.clone()).collect(),
+            samples: file_summary.samples(),
+            ticks,
+            duration: self.config.period * u32::try_from(ticks).unwrap_or(u32::MAX),
+            drops: self.drops,
+            timing,
+            signal: self.options.stop.signal(),
+            recovered: std::mem::take(&mut self.recovered),
+            virtual_time: self.virtual_time,
+            clocks,
+            outside_calibration: self
+                .wheel_numbers
+                .iter()
+                .zip(&self.outside)
+                .filter(|(_, &k)| k > 0)
+                .map(|(&n, &k)| (n, k))
+                .collect(),
+            stop,
+            work_p99: Duration::from_micros(self.work.value_at_quantile(0.99)),
+            cpu_per_tick: cpu.map(|c| c / u32::try_from(ticks.max(1)).unwrap_or(u32::MAX)),
+        };
+        if let Some(p) = self.publisher.take() {
+            p.publish(Message::End {
+                summary: summary.to_string(),
+            });
+        }
+        if let Some(s) = self.stream.take() {
+            if s.dropped() > 0 {
+                tracing::info!(
+                    "stream: {} snapshots were dropped while its thread was behind",
+                    s.dropped()
+                );
+            }
+            s.shutdown();
+        }
+        Ok(summary)
+    }
+}
+
+/// The topic's wheel field for wheel number `n` (numbers above 255 are refused by the config).
+fn wheel_topic(n: u32) -> u8 {
+    u8::try_from(n).unwrap_or(u8::MAX)
+}
+
+fn health(rig: &Rig) -> Vec<(String, crate::recorder::schema::LinkHealth)> {
+    rig.sources
+        .iter()
+        .filter_map(|s| s.source.health().map(|h| (s.source.name().to_string(), h)))
+        .collect()
+}
+
+fn clocks(rig: &Rig) -> Vec<(String, crate::timesync::ClockEstimate)> {
+    rig.sources
+        .iter()
+        .filter_map(|s| s.source.clock().map(|c| (s.source.name().to_string(), c)))
+        .collect()
+}

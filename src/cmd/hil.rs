@@ -1,0 +1,180 @@
+//! `rig hil run`: replay the model's (or a CSV's) wheel commands on the rig in lockstep with the
+//! tick, record measured and simulated currents side by side, then analyse the recording.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use rig_daq::config::RigConfig;
+use rig_daq::daemon::{self, RecordOptions, SignalGuard, StopFlag};
+use rig_hil::mock_robot::MockRobotOptions;
+use rig_hil::session::{run_hil, HilOutcome, HilRun, ReplaySource};
+
+/// `rig hil ...`.
+#[derive(Debug, Clone, PartialEq, clap::Subcommand)]
+pub enum HilCommand {
+    /// Replay the model's commands on the rig, tick for tick, and compare the currents.
+    Run(RunArgs),
+}
+
+/// Arguments of `rig hil run`.
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct RunArgs {
+    /// The rig's config file.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// The model: a parameter file or a built-in configuration name (default: the config's
+    /// `configuration`).
+    #[arg(long)]
+    pub model: Option<String>,
+    /// Replay this CSV (a Simulink export: `time_s`, `wheelN_rad_s` or `wheelN_duty`,
+    /// optionally `wheelN_a`) instead of the model's run.
+    #[arg(long, conflicts_with = "path")]
+    pub sim: Option<PathBuf>,
+    /// The model's path: `square`, `square-strafe` or a path CSV file.
+    #[arg(long)]
+    pub path: Option<String>,
+    /// Output folder (default: the config's `output_dir`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Run on the virtual clock (instant, deterministic) instead of the host's.
+    #[arg(long)]
+    pub virtual_time: bool,
+    /// Do not analyse the recording at the end.
+    #[arg(long)]
+    pub no_analyze: bool,
+    /// Keep each mock module's own DC motor instead of one mock robot behind them all.
+    #[arg(long)]
+    pub no_mock_robot: bool,
+    /// The mock robot's motor + sensor lag, ms.
+    #[arg(long, default_value_t = 7.5)]
+    pub robot_lag_ms: f64,
+    /// The mock robot's friction against the model's (1.2 = 20 % more).
+    #[arg(long, default_value_t = 1.2)]
+    pub robot_friction: f64,
+    /// The mock robot's mass and inertia against the model's.
+    #[arg(long, default_value_t = 1.15)]
+    pub robot_inertia: f64,
+    /// The mock robot's current spike at each reversal, A.
+    #[arg(long, default_value_t = 0.6)]
+    pub robot_spike_a: f64,
+    /// Do not ask for SCHED_FIFO and locked memory (real clock only).
+    #[arg(long)]
+    pub no_realtime: bool,
+}
+
+/// Run `rig hil ...`.
+pub fn run(command: HilCommand) -> anyhow::Result<ExitCode> {
+    match command {
+        HilCommand::Run(args) => run_run(args),
+    }
+}
+
+fn run_run(args: RunArgs) -> anyhow::Result<ExitCode> {
+    daemon::ignore_file_size_signal().context("cannot ignore SIGXFSZ")?;
+    let config = RigConfig::load(&args.config)?;
+    let model = match (&args.model, config.configuration) {
+        (Some(m), _) => m.clone(),
+        (None, Some(c)) => c.name().to_string(),
+        (None, None) => anyhow::bail!(
+            "{}: no [rig] configuration to take the model from: give --model (a parameter file \
+             or diff2, diff4, omni3, omni4, mecanum4)",
+            args.config.display()
+        ),
+    };
+    let mut hil = HilRun::of_model(&model, args.path.as_deref().unwrap_or("square"))
+        .with_context(|| format!("model {model}"))?;
+    if let Some(csv) = &args.sim {
+        hil.replay = ReplaySource::Csv(csv.clone());
+    }
+    hil.robot = (!args.no_mock_robot).then(|| MockRobotOptions {
+        lag_s: args.robot_lag_ms / 1000.0,
+        friction_scale: args.robot_friction,
+        inertia_scale: args.robot_inertia,
+        reversal_spike_a: args.robot_spike_a,
+        ..MockRobotOptions::default()
+    });
+    let stop = StopFlag::new();
+    let _signals = SignalGuard::install(stop.clone()).context("cannot install signal handlers")?;
+    let virtual_time = args.virtual_time.then_some(true);
+    hil.record = RecordOptions {
+        out_dir: args.out.clone(),
+        virtual_time,
+        stop,
+        realtime: !args.no_realtime,
+        stream: true,
+        ..RecordOptions::default()
+    };
+    let clock = daemon::clock_for(&config, virtual_time);
+    let started = Instant::now();
+    let outcome = run_hil(&config, clock, hil)?;
+    let took = started.elapsed();
+    print_outcome(&outcome, took);
+    let Some(file) = outcome.summary.files.first().cloned() else {
+        anyhow::bail!("the recorder wrote no file");
+    };
+    let mut code = if outcome.summary.stop.is_fault() {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    };
+    if !args.no_analyze {
+        let dir = report_dir(&file);
+        match super::analyze::analyze_files(std::slice::from_ref(&file), &dir, &[]) {
+            Ok((text, pass)) => {
+                print!("{text}");
+                if !pass && code == ExitCode::SUCCESS {
+                    code = ExitCode::from(3);
+                }
+            }
+            Err(e) => eprintln!("rig: analysis of {} failed: {e:#}", file.display()),
+        }
+    }
+    Ok(code)
+}
+
+/// The report folder beside a recording: `NAME.report/`.
+pub fn report_dir(file: &Path) -> PathBuf {
+    let stem = file
+        .file_stem()
+        .map_or_else(|| "recording".into(), |s| s.to_string_lossy().into_owned());
+    file.with_file_name(format!("{stem}.report"))
+}
+
+fn print_outcome(outcome: &HilOutcome, took: Duration) {
+    let s = &outcome.summary;
+    println!(
+        "rig hil run: replayed {} ({} ticks) in {:.2} s of real time; stopped: {}",
+        outcome.replay.origin,
+        outcome.replay.len(),
+        took.as_secs_f64(),
+        s.stop
+    );
+    println!("{s}");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, Parser)]
+    struct Cli {
+        #[command(subcommand)]
+        hil: HilCommand,
+    }
+
+    #[test]
+    fn a_csv_and_a_path_do_not_go_together() {
+        let e = Cli::try_parse_from([
+            "hil", "run", "--config", "r.toml", "--sim", "a.csv", "--path", "square",
+        ])
+        .unwrap_err();
+        assert!(e.to_string().contains("cannot be used with"), "{e}");
+        let ok =
+            Cli::try_parse_from(["hil", "run", "--config", "r.toml", "--virtual-time"]).unwrap();
+        let HilCommand::Run(a) = ok.hil;
+        assert!(a.virtual_time && a.robot_lag_ms == 7.5 && a.path.is_none());
+    }
+}

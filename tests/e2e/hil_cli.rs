@@ -1,0 +1,167 @@
+//! `rig hil run` and `rig analyze` from the command line: the model's replay and a CSV made by a
+//! script (not by rig) on the mock rig, the analysis's JSON, limits and exit codes.
+
+use std::process::Command;
+
+use rig_daq::reader;
+use rig_daq::sample::{Quantity, Topic};
+
+use crate::util::{repo, rig, run};
+
+/// The summary line's file (`...; file PATH`).
+fn file_of(stdout: &str) -> std::path::PathBuf {
+    let line = stdout
+        .lines()
+        .find(|l| l.contains("; file "))
+        .expect("a summary line");
+    line.rsplit("; file ").next().unwrap().trim().into()
+}
+
+#[test]
+fn hil_run_replays_the_model_records_and_analyses() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = run(rig()
+        .args(["hil", "run", "--virtual-time", "--config"])
+        .arg(repo("configs/mock-omni3.toml"))
+        .arg("--out")
+        .arg(dir.path()));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("stopped: path finished"), "{stdout}");
+    assert!(stdout.contains("omni3: lag "), "{stdout}");
+    let file = file_of(&stdout);
+    let rec = reader::read(&file).unwrap();
+    for n in 1..=3u8 {
+        assert!(rec.samples_of(Topic::new(n, Quantity::Simulated)).count() > 5000);
+    }
+    // The report sits beside the recording; the JSON carries the issue's fields.
+    let report = file.with_file_name(format!(
+        "{}.report/report.md",
+        file.file_stem().unwrap().to_string_lossy()
+    ));
+    assert!(report.exists(), "{}", report.display());
+    let out = run(rig()
+        .arg("analyze")
+        .arg(&file)
+        .arg("--json")
+        .arg("--out")
+        .arg(dir.path().join("r")));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for key in [
+        "lag_s",
+        "drift_ppm",
+        "wheels",
+        "energy_j",
+        "energy_rel_error_pct",
+        "limits",
+    ] {
+        assert!(v.get(key).is_some(), "{key} missing: {v}");
+    }
+    for which in ["simulated", "measured"] {
+        for method in ["signed", "absolute", "positive"] {
+            assert!(
+                v["energy_j"][which][method].as_f64().unwrap() > 0.0,
+                "{which} {method}"
+            );
+        }
+    }
+    assert_eq!(v["wheels"].as_array().unwrap().len(), 3);
+    // A limit that fails gives exit code 3 and says FAIL.
+    let out = rig()
+        .arg("analyze")
+        .arg(&file)
+        .args(["--limit", "mean_error_pct=0.001", "--out"])
+        .arg(dir.path().join("r2"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("FAIL"));
+}
+
+#[test]
+fn a_csv_of_commands_made_by_a_script_replays_and_is_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("commands.csv");
+    // awk, not rig: 4 s of a speed ramp on both wheels of diff2 and a simulated current.
+    let status = Command::new("awk")
+        .arg(format!(
+            "BEGIN {{ print \"time_s,wheel1_rad_s,wheel2_rad_s,wheel1_a,wheel2_a\"; \
+             for (i = 0; i <= 400; i++) {{ t = i * 0.01; w = (t < 2) ? 2 * t : 4 - 2 * (t - 2); \
+             printf \"%.2f,%.3f,%.3f,%.3f,%.3f\\n\", t, w, -w, 0.1 + 0.05 * w, 0.1 + 0.05 * w }} }}"
+        ))
+        .stdout(std::fs::File::create(&csv).unwrap())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = run(rig()
+        .args(["hil", "run", "--virtual-time", "--no-analyze", "--config"])
+        .arg(repo("configs/mock-diff2.toml"))
+        .arg("--sim")
+        .arg(&csv)
+        .arg("--out")
+        .arg(dir.path()));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let rec = reader::read(file_of(&stdout)).unwrap();
+    // 4 s at 5 ms: 801 ticks; the commands are the file's, held from row to row.
+    let cmd: Vec<_> = rec.samples_of(Topic::new(2, Quantity::Command)).collect();
+    assert_eq!(cmd.len(), 801);
+    assert!((cmd[100].value - (-1.0)).abs() < 1e-9, "{}", cmd[100].value);
+    assert!((cmd[400].value - (-4.0)).abs() < 1e-9, "{}", cmd[400].value);
+    assert!(rec.attachment("replay.csv").is_some());
+    // The mock robot turned: the right wheel (−w) and left (+w) spin it on the spot.
+    let cur: Vec<_> = rec.samples_of(Topic::new(1, Quantity::Current)).collect();
+    assert!(cur.len() > 790);
+    // A broken CSV is refused before anything runs, with its line and column.
+    std::fs::write(
+        &csv,
+        "time_s,wheel1_rad_s,wheel2_rad_s\n0,1,1\n0.1,1,oops\n",
+    )
+    .unwrap();
+    let out = rig()
+        .args(["hil", "run", "--virtual-time", "--config"])
+        .arg(repo("configs/mock-diff2.toml"))
+        .arg("--sim")
+        .arg(&csv)
+        .arg("--out")
+        .arg(dir.path().join("never"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("commands.csv:3:") && stderr.contains("`oops`"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("never").exists());
+}
+
+#[test]
+fn analyze_compares_csv_logs() {
+    let dir = tempfile::tempdir().unwrap();
+    let (sim, meas) = (dir.path().join("sim.csv"), dir.path().join("meas.csv"));
+    let mut s = String::from("time_s,wheel1\n");
+    let mut m = String::from("time_ms,wheel1_ma\n");
+    for k in 0..4000 {
+        let t = k as f64 * 0.005;
+        let i = |t: f64| if (t % 4.0) < 1.0 { 1.5 } else { 0.3 };
+        s.push_str(&format!("{t:.3},{:.4}\n", i(t)));
+        // 10 % more, 20 ms late, at 2 ms steps from another start.
+        let tm = 0.1 + k as f64 * 0.002;
+        m.push_str(&format!("{:.1},{:.2}\n", tm * 1e3, 1100.0 * i(tm - 0.02)));
+    }
+    std::fs::write(&sim, s).unwrap();
+    std::fs::write(&meas, m).unwrap();
+    let out = run(rig()
+        .arg("analyze")
+        .arg("--sim")
+        .arg(&sim)
+        .arg("--measured")
+        .arg(&meas)
+        .arg("--json")
+        .arg("--out")
+        .arg(dir.path().join("r")));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let lag = v["lag_s"].as_f64().unwrap();
+    assert!((lag - 0.02).abs() < 0.001, "{lag}");
+    let e = v["wheels"][0]["mean_error_pct"].as_f64().unwrap();
+    assert!((e - 10.0).abs() < 0.5, "{e}");
+}
