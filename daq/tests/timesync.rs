@@ -83,17 +83,32 @@ fn the_recording_holds_each_module_clock_drift_and_offset() {
     let mock = ModuleConfig::default();
     let true_offset_us = mock.clock_offset_us as f64;
     // The TIME_SYNC leaves first in its tick and the module reads its clock when the frame is
-    // in, one frame's wire time later; the reply is read at the next tick's poll, one period
-    // after the send. The midpoint is half the round trip after the send, so the fitted offset
-    // is low by (1 + drift) × (round trip / 2 − wire time): what two-way sync cannot see.
+    // in, one frame's wire time later; the reply is stamped when its last byte arrives, one
+    // reply's wire time after that (not when the next tick's poll reads it, a period after the
+    // send). The midpoint is half the round trip after the send, so the fitted offset is off
+    // by (1 + drift) × (round trip / 2 − wire time): what two-way sync cannot see.
     let mut wire = [0u8; MAX_WIRE];
     let n = encode(&Message::TimeSync { token: 0 }, 1, &mut wire).unwrap();
     let to_module_us = mock.wire_time(n).as_secs_f64() * 1e6;
+    let reply = Message::TimeSyncReply {
+        token: 0,
+        module_time_us: 0,
+    };
+    let n = encode(&reply, 1, &mut wire).unwrap();
+    let rtt_us = (to_module_us + mock.wire_time(n).as_secs_f64() * 1e6).round() as u64;
     for (module, drift_ppm) in [("left", 40.0), ("right", -25.0)] {
         let last = &rec.clock.iter().rev().find(|(m, _)| m == module).unwrap().1;
         assert_eq!(last.tick, 5999, "{module}");
-        assert_eq!(last.rtt_min_us, 5000, "{module}");
-        assert_eq!(last.rtt_p50_us, 5000, "{module}");
+        assert!(
+            last.rtt_min_us.abs_diff(rtt_us) <= 1,
+            "{module}: {} µs",
+            last.rtt_min_us
+        );
+        assert!(
+            last.rtt_p50_us.abs_diff(rtt_us) <= 1,
+            "{module}: {} µs",
+            last.rtt_p50_us
+        );
         // 4 at the start, then one a second: ticks 200, 400, …, 5800.
         assert_eq!(last.samples, 4 + 29, "{module}");
         assert!(
@@ -152,8 +167,10 @@ fn run_source(ticks: u64, mute: bool) -> ModuleSource<ModuleLink> {
 fn the_start_burst_gives_an_offset_within_a_tick() {
     let source = run_source(10, false);
     let e = source.clock_estimate().unwrap();
-    // Ticks 0…3 sent a TIME_SYNC each, answered by the next poll; too close for a drift.
-    assert_eq!((e.samples, e.rtt_min_us, e.rtt_p50_us), (4, 5000, 5000));
+    // Ticks 0…3 sent a TIME_SYNC each, answered within the tick (two frames' wire time at
+    // 115 200 baud: stamped on arrival, not when the next poll reads it); too close for a drift.
+    assert_eq!(e.samples, 4);
+    assert!(e.rtt_min_us < 2500 && e.rtt_p50_us < 2500, "{e:?}");
     assert_eq!(e.drift_ppm, 0.0);
     let truth_us = ModuleConfig::default().clock_offset_us as f64;
     assert!((e.offset_us - truth_us).abs() < 2500.0, "{e:?}");

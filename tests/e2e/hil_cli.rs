@@ -83,11 +83,11 @@ fn a_csv_of_commands_made_by_a_script_replays_and_is_recorded() {
     let csv = dir.path().join("commands.csv");
     // awk, not rig: 4 s of a speed ramp on both wheels of diff2 and a simulated current.
     let status = Command::new("awk")
-        .arg(format!(
-            "BEGIN {{ print \"time_s,wheel1_rad_s,wheel2_rad_s,wheel1_a,wheel2_a\"; \
-             for (i = 0; i <= 400; i++) {{ t = i * 0.01; w = (t < 2) ? 2 * t : 4 - 2 * (t - 2); \
-             printf \"%.2f,%.3f,%.3f,%.3f,%.3f\\n\", t, w, -w, 0.1 + 0.05 * w, 0.1 + 0.05 * w }} }}"
-        ))
+        .arg(
+            "BEGIN { print \"time_s,wheel1_rad_s,wheel2_rad_s,wheel1_a,wheel2_a\"; \
+             for (i = 0; i <= 400; i++) { t = i * 0.01; w = (t < 2) ? 2 * t : 4 - 2 * (t - 2); \
+             printf \"%.2f,%.3f,%.3f,%.3f,%.3f\\n\", t, w, -w, 0.1 + 0.05 * w, 0.1 + 0.05 * w } }",
+        )
         .stdout(std::fs::File::create(&csv).unwrap())
         .status()
         .unwrap();

@@ -234,7 +234,7 @@ fn asked_for_realtime(extra: &[&str]) -> bool {
     let out = run(cmd.args(extra));
     let stderr = String::from_utf8_lossy(&out.stderr);
     // Granted (root, or CAP_SYS_NICE and a memlock limit) or refused with one warning line.
-    let asked = stderr.contains("rig_daq::daemon: realtime grant=");
+    let asked = stderr.contains("realtime grant=");
     let refused = stderr.matches("realtime not granted").count();
     assert!(refused <= 1, "{stderr}");
     asked

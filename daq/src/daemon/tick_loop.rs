@@ -470,7 +470,7 @@ impl TickLoop {
             }
         }
         if let Some(p) = &self.publisher {
-            if tick.index % self.snapshot_every == 0 {
+            if tick.index.is_multiple_of(self.snapshot_every) {
                 // The file now: a rotation moves it on.
                 let file = writer
                     .current_file()

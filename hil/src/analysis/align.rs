@@ -475,7 +475,12 @@ pub fn find_lags_with(
             *t += v / pairs.len() as f64;
         }
     }
-    let overall = peak_lag(&total, step_s, "overall")?;
+    // With one wheel the overall correlation is that wheel's: name it in errors.
+    let overall_name = match names {
+        [one] => one,
+        _ => "overall",
+    };
+    let overall = peak_lag(&total, step_s, overall_name)?;
     Ok((estimates, overall))
 }
 
