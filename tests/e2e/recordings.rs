@@ -46,3 +46,33 @@ fn the_example_recordings_still_read_back_as_documented() {
         400
     );
 }
+
+#[test]
+fn the_example_hil_recording_still_analyses_as_its_report_says() {
+    let file = repo("recordings/hil-diff2-square.mcap");
+    let rec = reader::read(&file).unwrap();
+    assert_eq!(rec.end, End::Finished);
+    for n in [1u8, 2] {
+        assert_eq!(
+            rec.samples_of(Topic::new(n, Quantity::Simulated)).count(),
+            5943
+        );
+        assert_eq!(
+            rec.samples_of(Topic::new(n, Quantity::Command)).count(),
+            5943
+        );
+    }
+    assert!(rec
+        .events
+        .iter()
+        .any(|e| e.kind == "stop" && e.text == "path finished"));
+    let input = rig_hil::recording::run_input(&file).unwrap();
+    let run = rig_hil::analysis::analyze(&input, &Default::default()).unwrap();
+    let report =
+        std::fs::read_to_string(repo("recordings/hil-diff2-square.report/report.md")).unwrap();
+    // The report's figures, as today's analysis computes them from the file.
+    let lag = format!("Overall lag {:.3} ms", run.lag_s * 1e3);
+    assert!(report.contains(&lag), "{lag} not in:\n{report}");
+    let energy = format!("measured {:.3} J", run.energy_j.measured.absolute);
+    assert!(report.contains(&energy), "{energy} not in:\n{report}");
+}
