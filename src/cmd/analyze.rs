@@ -69,15 +69,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             PathBuf::from("analysis"),
         ),
         _ => {
-            let mut inputs = Vec::new();
-            for f in &args.files {
-                inputs.push(
-                    rig_hil::recording::run_input(f)
-                        .with_context(|| format!("reading {}", f.display()))?,
-                );
-            }
             let first = args.files.first().context("no recording given")?;
-            (inputs, super::hil::report_dir(first))
+            (inputs_of(&args.files)?, super::hil::report_dir(first))
         }
     };
     let dir = args.out.clone().unwrap_or(default_dir);
@@ -109,12 +102,7 @@ pub fn analyze_files(
     dir: &Path,
     limits: &[Limit],
 ) -> anyhow::Result<(String, bool)> {
-    let mut inputs = Vec::new();
-    for f in files {
-        inputs.push(
-            rig_hil::recording::run_input(f).with_context(|| format!("reading {}", f.display()))?,
-        );
-    }
+    let inputs = inputs_of(files)?;
     let options = AnalysisOptions {
         limits: limits.to_vec(),
         ..AnalysisOptions::default()
@@ -123,6 +111,16 @@ pub fn analyze_files(
     let report = analysis::report::write_report(dir, &runs)
         .with_context(|| format!("writing the report in {}", dir.display()))?;
     Ok((headline(&runs, &report), runs.iter().all(|r| r.pass)))
+}
+
+/// The analysis input of each HIL recording.
+pub fn inputs_of(files: &[PathBuf]) -> anyhow::Result<Vec<RunInput>> {
+    files
+        .iter()
+        .map(|f| {
+            rig_hil::recording::run_input(f).with_context(|| format!("reading {}", f.display()))
+        })
+        .collect()
 }
 
 /// Analyse each input.

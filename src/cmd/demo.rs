@@ -101,10 +101,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         files.push(file);
     }
     let recorded = started.elapsed();
-    let mut inputs = Vec::new();
-    for f in &files {
-        inputs.push(rig_hil::recording::run_input(f)?);
-    }
+    let inputs = super::analyze::inputs_of(&files)?;
     let runs = super::analyze::analyze_inputs(&inputs, &AnalysisOptions::default())?;
     let report_dir = out.join("report");
     let report = analysis::report::write_report(&report_dir, &runs)?;
