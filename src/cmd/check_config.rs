@@ -79,6 +79,9 @@ pub fn describe(c: &RigConfig) -> String {
             }
         );
     }
+    for line in dynamixel_budget(c) {
+        let _ = writeln!(s, "  {line}");
+    }
     for (i, a) in c.ads1115.iter().enumerate() {
         if let Some(plan) = c.scan_plan(i) {
             if let Ok(checked) = plan.check(c.period) {
@@ -149,5 +152,76 @@ fn bus_name(b: &I2cBus) -> String {
     match b {
         I2cBus::Linux(p) => p.display().to_string(),
         I2cBus::Mock => "the mock bus".into(),
+    }
+}
+
+/// Per Dynamixel bus, what the tick asks of the wire at its baud rate (Return Delay Time 0, as
+/// rig sets it at start-up): the per-servo Write of goal velocity and Read of present current
+/// rig does today, against one Sync Write + one Sync Read of current and velocity.
+fn dynamixel_budget(c: &RigConfig) -> Vec<String> {
+    use rig_drivers::dynamixel::timing;
+    let mut buses: Vec<(String, u32, usize)> = Vec::new();
+    for m in &c.modules {
+        if let Transport::Dynamixel { port, baud } = &m.transport {
+            let name = port.display().to_string();
+            match buses.iter_mut().find(|(p, b, _)| *p == name && b == baud) {
+                Some(bus) => bus.2 += 1,
+                None => buses.push((name, *baud, 1)),
+            }
+        }
+    }
+    let tick = c.period;
+    buses
+        .into_iter()
+        .map(|(port, baud, n)| {
+            // Goal Velocity is 4 bytes at its address (2 bytes): answered by a status, no data.
+            let write = timing::schedule(timing::instruction_len(2 + 4), baud, &[(0, timing::status_len(0))])
+                .last()
+                .copied()
+                .unwrap_or_default();
+            let read = timing::read_transaction(baud, 0, &[2]);
+            let per_servo = (write + read) * u32::try_from(n).unwrap_or(u32::MAX);
+            let sync = timing::unanswered_write(baud, 4 + n * 5)
+                + timing::read_transaction(baud, 0, &vec![6; n]);
+            let share = |d: std::time::Duration| 100.0 * d.as_secs_f64() / tick.as_secs_f64();
+            format!(
+                "dynamixel bus {port} at {baud} baud, {n} servo{}: per-servo write + read {:.2} ms a tick ({:.0} % of the tick{}); one Sync Write + Sync Read would take {:.2} ms ({:.0} %)",
+                if n == 1 { "" } else { "s" },
+                per_servo.as_secs_f64() * 1e3,
+                share(per_servo),
+                if per_servo <= tick { ", fits" } else { ": does NOT fit, raise the baud rate" },
+                sync.as_secs_f64() * 1e3,
+                share(sync)
+            )
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod dynamixel_tests {
+    use super::*;
+
+    #[test]
+    fn a_slow_dynamixel_bus_is_said_not_to_fit_the_tick() {
+        let text = |baud: u32| {
+            format!(
+                "[rig]\nperiod_ms = 5\nsupply_v = 12\n\n[[module]]\nname = \"d1\"\nkind = \"dynamixel\"\nport = \"/dev/ttyUSB0\"\nbaud = {baud}\nid = 1\n\n[[module]]\nname = \"d2\"\nkind = \"dynamixel\"\nport = \"/dev/ttyUSB1\"\nbaud = {baud}\nid = 2\n\n[[wheel]]\nn = 1\nmodule = \"d1\"\ncurrent = {{ source = \"module\" }}\n\n[[wheel]]\nn = 2\nmodule = \"d2\"\ncurrent = {{ source = \"module\" }}\n"
+            )
+        };
+        let slow = RigConfig::parse(&text(57_600), std::path::Path::new("r.toml")).unwrap();
+        // rig's config gives each servo its own port today: one line per bus. A write and a
+        // read of 2 bytes at 57 600 baud: 9.38 ms of wire and delays, over the 5 ms tick.
+        let lines = dynamixel_budget(&slow);
+        assert_eq!(lines.len(), 2, "{lines:?}");
+        assert!(
+            lines[0].contains("1 servo:")
+                && lines[0].contains("9.38 ms")
+                && lines[0].contains("does NOT fit"),
+            "{}",
+            lines[0]
+        );
+        let fast = RigConfig::parse(&text(1_000_000), std::path::Path::new("r.toml")).unwrap();
+        let line = &dynamixel_budget(&fast)[0];
+        assert!(line.contains(", fits"), "{line}");
     }
 }
