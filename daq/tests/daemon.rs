@@ -51,6 +51,8 @@ current = { source = "module" }
 struct Counting {
     wheel: u8,
     fail_every: Option<u64>,
+    /// From this tick on the source yields nothing (a sensor that stopped answering).
+    silent_from: Option<u64>,
     stop_at: Option<(u64, StopFlag)>,
     commands: Vec<(u64, WheelCommand)>,
     stopped: bool,
@@ -61,6 +63,7 @@ impl Counting {
         Counting {
             wheel,
             fail_every: None,
+            silent_from: None,
             stop_at: None,
             commands: Vec::new(),
             stopped: false,
@@ -81,6 +84,9 @@ impl Source for Counting {
             if tick.index == *at {
                 flag.raise();
             }
+        }
+        if self.silent_from.is_some_and(|k| tick.index >= k) {
+            return Ok(());
         }
         if self.fail_every.is_some_and(|n| tick.index % n == n - 1) {
             return Err(SourceError::Bus {
@@ -603,4 +609,52 @@ fn a_hung_device_does_not_keep_the_last_samples_off_the_disk() {
     // The hang was counted as missed ticks, and the ticks after it were recorded.
     assert!(summary.drops.missed_ticks > 0, "{summary}");
     assert!(rec.samples.iter().any(|s| s.tick > hang_at), "{summary}");
+}
+
+#[test]
+fn a_sensor_that_stops_answering_stops_every_motor_when_faults_stop_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let clock = Clock::virtual_clock();
+    let mut quiet = Counting::new(2);
+    quiet.silent_from = Some(100);
+    let mut options = options(dir.path(), 2000);
+    options.stop_on_fault = true;
+    let summary = daemon::record(
+        &config(),
+        rig(&clock, vec![Counting::new(1), quiet]),
+        options,
+    )
+    .unwrap();
+    // Its last current was at tick 99; 20 ticks without one is tick 119, the last tick run.
+    assert_eq!(
+        summary.stop,
+        daemon::StopCause::SensorSilent {
+            wheel: 2,
+            ticks: 20
+        }
+    );
+    assert_eq!(summary.ticks, 120);
+    let rec = reader::read(&summary.files[0]).unwrap();
+    assert_eq!(rec.end, End::Finished);
+    let stop = rec.events.iter().find(|e| e.kind == "stop").unwrap();
+    assert_eq!(stop.tick, 119);
+    assert!(
+        stop.text.contains("wheel 2 gave nothing for 20 ticks"),
+        "{}",
+        stop.text
+    );
+    // Recordings without stop_on_fault count the loss and go on.
+    let dir = tempfile::tempdir().unwrap();
+    let mut quiet = Counting::new(2);
+    quiet.silent_from = Some(100);
+    let summary = daemon::record(
+        &config(),
+        rig(&clock, vec![Counting::new(1), quiet]),
+        self::options(dir.path(), 1000),
+    )
+    .unwrap();
+    assert_eq!(
+        (summary.stop.clone(), summary.ticks),
+        (daemon::StopCause::Duration, 200)
+    );
 }
