@@ -145,8 +145,10 @@ pub enum CommandProfile {
         /// Duty, −1…1 of full scale.
         duty: f64,
     },
-    /// A square-path-like profile: four straights (every wheel at `duty`) with three turns on
-    /// the spot between them (odd wheels at `duty`, even wheels at −`duty`), then repeat.
+    /// The 1 m square, open loop: four straights with three 90° counter-clockwise turns on the
+    /// spot between them, then repeat. Each wheel's duty comes from the configuration's
+    /// kinematics (`rig_hil::lockstep::OpenLoop`: `duty` × the wheel's speed over the largest),
+    /// so it needs `[rig] configuration`.
     Square {
         /// Duty, −1…1 of full scale.
         duty: f64,
