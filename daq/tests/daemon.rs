@@ -53,6 +53,8 @@ struct Counting {
     fail_every: Option<u64>,
     /// From this tick on the source yields nothing (a sensor that stopped answering).
     silent_from: Option<u64>,
+    /// At this tick its link fails when it is commanded (an unplugged module).
+    unplugged_at: Option<u64>,
     stop_at: Option<(u64, StopFlag)>,
     commands: Vec<(u64, WheelCommand)>,
     stopped: bool,
@@ -64,6 +66,7 @@ impl Counting {
             wheel,
             fail_every: None,
             silent_from: None,
+            unplugged_at: None,
             stop_at: None,
             commands: Vec::new(),
             stopped: false,
@@ -76,6 +79,12 @@ impl Source for Counting {
         "counting"
     }
     fn command(&mut self, tick: &Tick, command: WheelCommand) -> Result<(), SourceError> {
+        if self.unplugged_at.is_some_and(|k| tick.index >= k) {
+            return Err(SourceError::Link {
+                module: "counting".into(),
+                detail: "broken pipe".into(),
+            });
+        }
         self.commands.push((tick.index, command));
         Ok(())
     }
@@ -656,5 +665,44 @@ fn a_sensor_that_stops_answering_stops_every_motor_when_faults_stop_the_run() {
     assert_eq!(
         (summary.stop.clone(), summary.ticks),
         (daemon::StopCause::Duration, 200)
+    );
+}
+
+#[test]
+fn an_unplugged_module_stops_every_motor_in_the_same_tick() {
+    let dir = tempfile::tempdir().unwrap();
+    let clock = Clock::virtual_clock();
+    let mut gone = Counting::new(1);
+    gone.unplugged_at = Some(50);
+    let mut options = options(dir.path(), 2000);
+    options.stop_on_fault = true;
+    let summary = daemon::record(
+        &config(),
+        rig(&clock, vec![gone, Counting::new(2)]),
+        options,
+    )
+    .unwrap();
+    let daemon::StopCause::LinkLost { module, detail } = &summary.stop else {
+        panic!("{:?}", summary.stop)
+    };
+    assert_eq!((module.as_str(), summary.ticks), ("counting", 51));
+    assert!(detail.contains("broken pipe"), "{detail}");
+    let rec = reader::read(&summary.files[0]).unwrap();
+    assert_eq!(rec.end, End::Finished);
+    // Tick 50's commands went out (wheel 2's reached it), then nothing was polled: no current
+    // of tick 50, and the stop event at tick 50.
+    let last = |q| {
+        rec.samples_of(Topic::new(2, q))
+            .map(|s: &Sample| s.tick)
+            .max()
+            .unwrap()
+    };
+    assert_eq!((last(Quantity::Command), last(Quantity::Current)), (50, 49));
+    let stop = rec.events.iter().find(|e| e.kind == "stop").unwrap();
+    assert_eq!(stop.tick, 50);
+    assert!(
+        stop.text.starts_with("link to module counting lost"),
+        "{}",
+        stop.text
     );
 }

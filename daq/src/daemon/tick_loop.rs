@@ -287,7 +287,11 @@ impl TickLoop {
             }
         }
         self.send_commands(&tick, &mut samples);
-        self.poll_sources(&tick, &mut samples);
+        // A link that failed while commands went out: no polls (a vanished port's reconnect
+        // would hold the tick), straight on to stopping every motor.
+        if !self.stop.as_ref().is_some_and(StopCause::is_fault) {
+            self.poll_sources(&tick, &mut samples);
+        }
         self.check_currents(&tick, &samples);
         if commander.finished(&cx) {
             self.stop.get_or_insert(StopCause::Finished);
@@ -355,6 +359,8 @@ impl TickLoop {
                         module: rs.source.name().to_string(),
                         detail: e.to_string(),
                     });
+                    // The other sources' samples of this tick are not worth a stalled stop.
+                    break;
                 }
             }
         }
