@@ -83,8 +83,14 @@ fn run_run(args: RunArgs) -> anyhow::Result<ExitCode> {
             args.config.display()
         ),
     };
-    let mut hil = HilRun::of_model(&model, args.path.as_deref().unwrap_or("square"))
-        .with_context(|| format!("model {model}"))?;
+    let path = args.path.as_deref().unwrap_or("square");
+    if !matches!(path, "square" | "square-strafe") && !Path::new(path).is_file() {
+        anyhow::bail!(
+            "--path {path}: no such file; a path is `square`, `square-strafe` or a path CSV file \
+             (docs/model.md)"
+        );
+    }
+    let mut hil = HilRun::of_model(&model, path).with_context(|| format!("model {model}"))?;
     if let Some(csv) = &args.sim {
         hil.replay = ReplaySource::Csv(csv.clone());
     }

@@ -165,3 +165,63 @@ fn analyze_compares_csv_logs() {
     let e = v["wheels"][0]["mean_error_pct"].as_f64().unwrap();
     assert!((e - 10.0).abs() < 0.5, "{e}");
 }
+
+#[test]
+fn rank_orders_the_example_and_takes_energies_from_analyze_json() {
+    let out = run(rig()
+        .arg("rank")
+        .arg(repo("configs/ahp-example.toml"))
+        .arg("--json"));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let names: Vec<&str> = v["alternatives"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names[0], "omni4", "{v}");
+    assert!(v["cr"].as_f64().unwrap() < 0.1 && v["consistent"].as_bool().unwrap());
+    // Measured energies from a run that covers only diff2: every alternative needs one.
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("a.json");
+    std::fs::write(
+        &json,
+        r#"{"label":"diff2","energy_j":{"measured":{"absolute":150.0}}}"#,
+    )
+    .unwrap();
+    let out = rig()
+        .arg("rank")
+        .arg(repo("configs/ahp-example.toml"))
+        .arg("--energy")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("`diff4` has no value"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn hil_run_with_a_path_that_is_not_there_says_what_a_path_is() {
+    let out = rig()
+        .args([
+            "hil",
+            "run",
+            "--virtual-time",
+            "--path",
+            "nowhere.csv",
+            "--config",
+        ])
+        .arg(repo("configs/mock-diff2.toml"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("`square`, `square-strafe` or a path CSV file"),
+        "{stderr}"
+    );
+}
