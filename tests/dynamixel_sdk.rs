@@ -79,6 +79,10 @@ fn the_official_sdk_finds_the_mock_chain_as_the_e_manual_says() {
     let out = Command::new(python_probe::python())
         .arg(&script)
         .arg(path)
+        // The SDK waits 2 × its USB latency timer (16 ms) + wire time for an answer. The mock
+        // servo is a process of its own, and on a loaded test machine its answer can be
+        // scheduled later than that: 100 ms keeps the checks about the protocol, not the load.
+        .env("RIG_SDK_LATENCY_MS", "100")
         .output()
         .expect("runs the conformance script");
     let stdout = String::from_utf8_lossy(&out.stdout);

@@ -7,9 +7,11 @@ issue is one `check`; the script prints one line per check and exits non-zero at
 failure. (tests/dynamixel_sdk.rs starts the mock and runs this.)
 """
 
+import os
 import sys
 import time
 
+import dynamixel_sdk.port_handler as port_handler
 from dynamixel_sdk import (
     COMM_RX_TIMEOUT,
     COMM_SUCCESS,
@@ -31,6 +33,10 @@ REALTIME_TICK, MOVING, MOVING_STATUS, PRESENT_PWM = 120, 122, 123, 124
 PRESENT_CURRENT, PRESENT_VELOCITY, VELOCITY_TRAJECTORY = 126, 128, 136
 INDIRECT_ADDRESS_1, INDIRECT_ADDRESS_29 = 168, 578
 BOOT_S = 0.3  # the mock is silent 200 ms after Reboot / Factory Reset
+
+# The SDK's answer timeout is 2 × LATENCY_TIMER (the USB adapter's latency timer, 16 ms) plus
+# the packet's wire time; RIG_SDK_LATENCY_MS raises it for a loaded host.
+port_handler.LATENCY_TIMER = int(os.environ.get("RIG_SDK_LATENCY_MS", port_handler.LATENCY_TIMER))
 
 port = PortHandler(sys.argv[1])
 ph = PacketHandler(2.0)

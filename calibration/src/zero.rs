@@ -136,24 +136,44 @@ impl rig_daq::command::Commander for StopAll {
     }
 }
 
+/// The first line of a re-zeroed file (written once, however often the file is re-zeroed).
+const REZEROED: &str =
+    "# Re-zeroed by `rig calibrate --zero` (offset only; gain and points as calibrated).";
+
 /// A calibration file's text with its offset (`coefficients[0]`) replaced by `offset_a` and
-/// `zeroed` set to `date`; everything else as it was (comments are not kept: the file is
-/// rewritten from its parsed form).
+/// `zeroed` set to `date`; everything else, comments and layout included, as it was.
 pub fn rezero_text(text: &str, offset_a: f64, date: &str) -> Result<String, String> {
-    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
-    let Some(toml::Value::Array(c)) = table.get_mut("coefficients") else {
-        return Err("the file has no `coefficients`".into());
+    let mut doc: toml_edit::DocumentMut = text
+        .parse()
+        .map_err(|e: toml_edit::TomlError| e.to_string())?;
+    let Some(c) = doc.get_mut("coefficients").and_then(|c| c.as_array_mut()) else {
+        return Err("the file has no `coefficients` array".into());
     };
-    let Some(first) = c.first_mut() else {
+    if c.is_empty() {
         return Err("`coefficients` is empty".into());
-    };
-    *first = toml::Value::Float((offset_a * 1e7).round() / 1e7);
-    let date: toml::value::Datetime = date.parse().map_err(|e| format!("{e}"))?;
-    table.insert("zeroed".into(), toml::Value::Datetime(date));
-    let body = toml::to_string(&table).map_err(|e| e.to_string())?;
-    Ok(format!(
-        "# Re-zeroed by `rig calibrate --zero` (offset only; gain and points as calibrated).\n{body}"
-    ))
+    }
+    let old = c.get(0).map(|v| v.decor().clone());
+    c.replace(0, (offset_a * 1e7).round() / 1e7);
+    // Keep the spacing around the replaced number (`[ 0.012, …` stays `[ -0.05, …`).
+    if let (Some(decor), Some(v)) = (old, c.get_mut(0)) {
+        *v.decor_mut() = decor;
+    }
+    let date: toml_edit::Datetime = date.parse().map_err(|e| format!("{e}"))?;
+    match doc.get_mut("zeroed").and_then(|z| z.as_value_mut()) {
+        // In place, so a comment beside it stays.
+        Some(z) => {
+            let decor = z.decor().clone();
+            *z = toml_edit::Value::from(date);
+            *z.decor_mut() = decor;
+        }
+        None => doc["zeroed"] = toml_edit::value(date),
+    }
+    let body = doc.to_string();
+    if body.starts_with(REZEROED) {
+        Ok(body)
+    } else {
+        Ok(format!("{REZEROED}\n{body}"))
+    }
 }
 
 #[cfg(test)]
@@ -182,5 +202,28 @@ mod tests {
             rig_daq::calibration::CalibrationFile::parse(&out, std::path::Path::new("w")).unwrap();
         assert_eq!(f.calibration.coefficients(), [-0.05, 0.987]);
         assert_eq!(f.zeroed.as_deref(), Some("2026-12-16T20:00:00Z"));
+    }
+
+    #[test]
+    fn a_rezeroed_file_keeps_its_comments_and_is_marked_once() {
+        let text = "# wheel 1, bench of 2026-12-01\nformat = 1\nsensor = \"w1\"\n\
+                    # offset, gain (A per A)\ncoefficients = [0.012, 0.987] # fitted by rig\n";
+        let once = rezero_text(text, -0.05, "2026-12-16T20:00:00Z").unwrap();
+        for kept in [
+            "# wheel 1, bench of 2026-12-01",
+            "# offset, gain (A per A)",
+            "# fitted by rig",
+            "sensor = \"w1\"",
+        ] {
+            assert!(once.contains(kept), "{kept:?} lost:\n{once}");
+        }
+        assert!(once.contains("coefficients = [-0.05, 0.987]"), "{once}");
+        let twice = rezero_text(&once, -0.04, "2026-12-17T08:00:00Z").unwrap();
+        assert_eq!(twice.matches(REZEROED).count(), 1, "{twice}");
+        assert_eq!(twice.matches("zeroed =").count(), 1, "{twice}");
+        let f = rig_daq::calibration::CalibrationFile::parse(&twice, std::path::Path::new("w"))
+            .unwrap();
+        assert_eq!(f.calibration.coefficients(), [-0.04, 0.987]);
+        assert_eq!(f.zeroed.as_deref(), Some("2026-12-17T08:00:00Z"));
     }
 }

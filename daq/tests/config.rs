@@ -112,7 +112,8 @@ fn a_good_file_builds_every_part() {
         c.modules[2].transport,
         Transport::Dynamixel {
             port: "/dev/ttyUSB1".into(),
-            baud: 1_000_000
+            baud: 1_000_000,
+            fast_sync_read: false,
         }
     );
     assert_eq!(c.ads1115[0].address, 0x48);

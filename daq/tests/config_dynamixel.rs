@@ -60,11 +60,13 @@ fn four_servos_on_one_port_and_one_on_another_make_two_chains() {
                 port: PathBuf::from("/dev/ttyUSB0"),
                 baud: 1_000_000,
                 modules: vec![0, 1, 3, 4],
+                fast_sync_read: false,
             },
             DynamixelChain {
                 port: PathBuf::from("/dev/ttyUSB1"),
                 baud: 57_600,
                 modules: vec![2],
+                fast_sync_read: false,
             },
         ]
     );
@@ -120,6 +122,44 @@ fn a_second_baud_rate_on_one_port_points_at_its_baud() {
     assert_eq!((line, col), (12, 8));
     assert!(
         msg.contains("at 57600 baud but module `a` (line 5) at 1000000"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn fast_sync_read_is_chosen_per_chain_and_must_agree_on_a_port() {
+    let fast =
+        |name: &str, id: u8| servo(name, id, "/dev/ttyUSB0", 1_000_000) + "fast_sync_read = true\n";
+    let text = [
+        HEAD.to_string(),
+        fast("a", 1),
+        fast("b", 2),
+        wheels(&["a", "b"]),
+    ]
+    .concat();
+    let c = parse(&text).unwrap();
+    assert!(c.dynamixel_chains()[0].fast_sync_read);
+    // One servo of the port without it: the clash points at that servo's kind.
+    let mixed = [
+        HEAD.to_string(),
+        fast("a", 1),
+        servo("b", 2, "/dev/ttyUSB0", 1_000_000),
+    ]
+    .concat();
+    let (line, col, msg) = one_error(&mixed);
+    // a takes lines 4..10 (its last is fast_sync_read); b's kind is on line 13.
+    assert_eq!((line, col), (13, 8));
+    assert_eq!(
+        msg,
+        "module `b` sets fast_sync_read = false on /dev/ttyUSB0 but module `a` (line 5) true; \
+         a Dynamixel chain is read one way, so give every servo on the port the same value"
+    );
+    // Not a key of a serial module.
+    let serial = "[[module]]\nname = \"s\"\nkind = \"serial\"\nid = 1\nport = \"/dev/ttyACM0\"\n\
+                  fast_sync_read = true\n";
+    let (_, _, msg) = one_error(&[HEAD, serial].concat());
+    assert!(
+        msg.contains("fast_sync_read") && msg.contains("dynamixel"),
         "{msg}"
     );
 }

@@ -227,3 +227,55 @@ fn one_missed_answer_does_not_take_a_servo_out_of_the_sync_read() {
     mock.set_silent(2, false);
     assert_eq!(run_tick(&mut sources, 7, &speeds).1, [true, false]);
 }
+
+/// Start a mock chain of `ids` and open the chain source on it after `corrupt` damaged answers.
+fn open_after_damaged_answers(
+    ids: &[u8],
+    corrupt: u32,
+    clock: &Clock,
+) -> (MockChain, Result<Sources, rig_daq::source::SourceError>) {
+    let servos = ids.iter().map(|&id| ServoConfig::mx64(id)).collect();
+    let (mock, host) = MockChain::start_with(servos, Pacing::Instant, clock.clone()).unwrap();
+    mock.corrupt_answers(corrupt);
+    let bus = Bus::new(host, clock.clone());
+    let servos = ids
+        .iter()
+        .map(|&id| ChainServo {
+            name: format!("wheel{id}"),
+            id,
+            wheel: id,
+            calibration: Calibration::IDENTITY,
+        })
+        .collect();
+    let opened = DynamixelSource::open_chain(bus, servos, clock.clone(), ChainOptions::default());
+    (mock, opened)
+}
+
+#[test]
+fn set_up_tries_a_step_again_after_a_damaged_answer() {
+    let clock = Clock::virtual_clock();
+    // Two damaged answers in a row: the first step (the ping of servo 1) succeeds at its third
+    // attempt, and the chain runs.
+    let (mock, opened) = open_after_damaged_answers(&[1, 2], 2, &clock);
+    let mut sources = opened.expect("two damaged answers are retried");
+    assert_eq!(run_tick(&mut sources, 0, &[1.0, 1.0]).1, [true, true]);
+    assert_eq!(
+        mock.table(2, rig_drivers::dynamixel::control_table::OPERATING_MODE),
+        Some(1)
+    );
+}
+
+#[test]
+fn set_up_refuses_a_servo_whose_answers_stay_damaged() {
+    let clock = Clock::virtual_clock();
+    // As many damaged answers as attempts: the chain is refused, naming the servo and the CRC.
+    let (_mock, opened) = open_after_damaged_answers(&[1, 2], 3, &clock);
+    let e = opened
+        .err()
+        .expect("three damaged answers refuse the chain")
+        .to_string();
+    assert!(
+        e.contains("wheel1") && e.contains("id 1") && e.contains("CRC"),
+        "{e}"
+    );
+}

@@ -50,8 +50,17 @@ pub fn describe(c: &RigConfig) -> String {
         let how = match &m.transport {
             Transport::Serial { port, baud } => format!("serial {} at {baud} baud", port.display()),
             Transport::Can { interface } => format!("CAN on {interface}"),
-            Transport::Dynamixel { port, baud } => {
-                format!("Dynamixel servo on {} at {baud} baud", port.display())
+            Transport::Dynamixel {
+                port,
+                baud,
+                fast_sync_read,
+            } => {
+                let read = if *fast_sync_read {
+                    ", Fast Sync Read"
+                } else {
+                    ""
+                };
+                format!("Dynamixel servo on {} at {baud} baud{read}", port.display())
             }
             Transport::Mock {
                 seed,

@@ -25,9 +25,22 @@ const AMPS_PER_DUTY: f64 = 4.8;
 const DUTIES: [f64; 9] = [-0.6, -0.45, -0.3, -0.15, 0.1, 0.2, 0.35, 0.5, 0.6];
 
 /// Gain within 0.2 %, offset within 3 mA: the sensor's own noise leaves 1.3–1.9 mA on each
-/// point's mean of 100–200 samples, and readings are rounded to 1 mA.
+/// point's mean of 100–200 samples, and readings are rounded to 1 mA (an offset to 0.2 % of
+/// its own 60 mA, 0.12 mA, is below the ADS1115's 0.68 mA step through the ACS712). And the
+/// calibrated sensor, which is what a recording uses, within 0.2 % of the swept span of the
+/// true current everywhere on that span.
 fn assert_fitted_back(coefficients: &[f64], what: &str) {
     let (c0, c1) = (coefficients[0], coefficients[1]);
+    let span = AMPS_PER_DUTY * (DUTIES[DUTIES.len() - 1] - DUTIES[0]);
+    for step in 0..=20 {
+        let truth = AMPS_PER_DUTY * DUTIES[0] + span * f64::from(step) / 20.0;
+        let raw = GAIN * truth + OFFSET_A;
+        let calibrated = c0 + c1 * raw;
+        assert!(
+            (calibrated - truth).abs() < 0.002 * span,
+            "{what}: {truth:.3} A reads {calibrated:.4} A calibrated, beyond 0.2 % of {span:.2} A"
+        );
+    }
     let gain_error = (c1 * GAIN - 1.0).abs();
     assert!(
         gain_error < 0.002,

@@ -361,14 +361,30 @@ fn module(cx: &mut Ctx<'_>, m: &RawModule) -> Option<ModuleConfig> {
             let port = PathBuf::from(port?.get_ref());
             let baud = baud?;
             if kind == "serial" {
+                not_for(
+                    cx,
+                    &m.fast_sync_read,
+                    "fast_sync_read",
+                    "kind = \"dynamixel\"",
+                );
                 Transport::Serial { port, baud }
             } else {
-                Transport::Dynamixel { port, baud }
+                Transport::Dynamixel {
+                    port,
+                    baud,
+                    fast_sync_read: m.fast_sync_read.as_ref().is_some_and(|f| *f.get_ref()),
+                }
             }
         }
         "can" => {
             not_for(cx, &m.port, "port", "kind = \"serial\" or \"dynamixel\"");
             not_for(cx, &m.baud, "baud", "kind = \"serial\" or \"dynamixel\"");
+            not_for(
+                cx,
+                &m.fast_sync_read,
+                "fast_sync_read",
+                "kind = \"dynamixel\"",
+            );
             not_for(cx, &m.seed, "seed", "kind = \"mock\"");
             not_for(cx, &m.drop_rate, "drop_rate", "kind = \"mock\"");
             not_for(cx, &m.corrupt_rate, "corrupt_rate", "kind = \"mock\"");
@@ -388,6 +404,12 @@ fn module(cx: &mut Ctx<'_>, m: &RawModule) -> Option<ModuleConfig> {
         "mock" => {
             not_for(cx, &m.port, "port", "kind = \"serial\" or \"dynamixel\"");
             not_for(cx, &m.baud, "baud", "kind = \"serial\" or \"dynamixel\"");
+            not_for(
+                cx,
+                &m.fast_sync_read,
+                "fast_sync_read",
+                "kind = \"dynamixel\"",
+            );
             not_for(cx, &m.interface, "interface", "kind = \"can\"");
             let seed = match &m.seed {
                 Some(s) => int_in::<u64>(cx, s, 0, i64::MAX, "seed")?,

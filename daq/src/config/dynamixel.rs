@@ -21,6 +21,8 @@ pub struct DynamixelChain {
     pub baud: u32,
     /// Indices into [`RigConfig::modules`] of its servos, in file order.
     pub modules: Vec<usize>,
+    /// Read with Fast Sync Read (0x8A) instead of Sync Read.
+    pub fast_sync_read: bool,
 }
 
 impl RigConfig {
@@ -29,7 +31,12 @@ impl RigConfig {
     pub fn dynamixel_chains(&self) -> Vec<DynamixelChain> {
         let mut chains: Vec<DynamixelChain> = Vec::new();
         for (i, m) in self.modules.iter().enumerate() {
-            let Transport::Dynamixel { port, baud } = &m.transport else {
+            let Transport::Dynamixel {
+                port,
+                baud,
+                fast_sync_read,
+            } = &m.transport
+            else {
                 continue;
             };
             match chains.iter_mut().find(|c| &c.port == port) {
@@ -38,6 +45,7 @@ impl RigConfig {
                     port: port.clone(),
                     baud: *baud,
                     modules: vec![i],
+                    fast_sync_read: *fast_sync_read,
                 }),
             }
         }
@@ -49,6 +57,7 @@ impl RigConfig {
 pub(super) struct ModuleSpans {
     id: Range<usize>,
     baud: Option<Range<usize>>,
+    fast_sync_read: Option<Range<usize>>,
     kind: Range<usize>,
 }
 
@@ -60,6 +69,7 @@ pub(super) fn module_spans(raw: &[Spanned<RawModule>]) -> HashMap<String, Module
             let spans = ModuleSpans {
                 id: m.id.span(),
                 baud: m.baud.as_ref().map(Spanned::span),
+                fast_sync_read: m.fast_sync_read.as_ref().map(Spanned::span),
                 kind: m.kind.span(),
             };
             (m.name.get_ref().clone(), spans)
@@ -84,6 +94,15 @@ pub(super) fn check_baud(cx: &mut Ctx<'_>, baud: &Spanned<i64>) -> bool {
     false
 }
 
+/// A servo already seen on a chain's port, to name it in a clash.
+struct Seen {
+    name: String,
+    id: u8,
+    baud: u32,
+    fast_sync_read: bool,
+    line: usize,
+}
+
 /// One module per serial port for rig's protocol, one id per CAN interface, and on a Dynamixel
 /// port a chain: distinct ids, one baud rate, no module of another kind.
 pub(super) fn check_wires(
@@ -93,8 +112,8 @@ pub(super) fn check_wires(
 ) {
     // key → (first module's name, its line, whether it is a Dynamixel servo)
     let mut wires: HashMap<String, (String, usize, bool)> = HashMap::new();
-    // port → servos so far: (name, id, baud, line)
-    let mut chains: HashMap<PathBuf, Vec<(String, u8, u32, usize)>> = HashMap::new();
+    // port → servos so far
+    let mut chains: HashMap<PathBuf, Vec<Seen>> = HashMap::new();
     for (m, span) in modules {
         let line = super::line_col(cx.text, span.start).0;
         let (key, dynamixel) = match &m.transport {
@@ -118,12 +137,22 @@ pub(super) fn check_wires(
                 wires.insert(key, (m.name.clone(), line, dynamixel));
             }
         }
-        let Transport::Dynamixel { port, baud } = &m.transport else {
+        let Transport::Dynamixel {
+            port,
+            baud,
+            fast_sync_read,
+        } = &m.transport
+        else {
             continue;
         };
         let chain = chains.entry(port.clone()).or_default();
         let at = spans.get(&m.name);
-        if let Some((other, _, _, other_line)) = chain.iter().find(|s| s.1 == m.id) {
+        if let Some(Seen {
+            name: other,
+            line: other_line,
+            ..
+        }) = chain.iter().find(|s| s.id == m.id)
+        {
             cx.err(
                 at.map_or(span.clone(), |s| s.id.clone()),
                 format!(
@@ -135,7 +164,29 @@ pub(super) fn check_wires(
                 ),
             );
         }
-        if let Some((first, _, first_baud, first_line)) = chain.first() {
+        if let Some(Seen {
+            name: first,
+            baud: first_baud,
+            fast_sync_read: first_fast,
+            line: first_line,
+            ..
+        }) = chain.first()
+        {
+            if first_fast != fast_sync_read {
+                let place = at.map_or(span.clone(), |s| {
+                    s.fast_sync_read.clone().unwrap_or(s.kind.clone())
+                });
+                cx.err(
+                    place,
+                    format!(
+                        "module `{}` sets fast_sync_read = {fast_sync_read} on {} but module \
+                         `{first}` (line {first_line}) {first_fast}; a Dynamixel chain is read \
+                         one way, so give every servo on the port the same value",
+                        m.name,
+                        port.display()
+                    ),
+                );
+            }
             if first_baud != baud {
                 let place = at.map_or(span.clone(), |s| s.baud.clone().unwrap_or(s.kind.clone()));
                 cx.err(
@@ -149,6 +200,12 @@ pub(super) fn check_wires(
                 );
             }
         }
-        chain.push((m.name.clone(), m.id, *baud, line));
+        chain.push(Seen {
+            name: m.name.clone(),
+            id: m.id,
+            baud: *baud,
+            fast_sync_read: *fast_sync_read,
+            line,
+        });
     }
 }

@@ -202,6 +202,9 @@ pub enum Transport {
         port: PathBuf,
         /// Baud rate.
         baud: u32,
+        /// Read the chain with Fast Sync Read (0x8A) instead of Sync Read (`fast_sync_read`,
+        /// off by default; the servos' firmware must have it). One value per chain.
+        fast_sync_read: bool,
     },
     /// An in-process mock drive module on the rig's clock.
     Mock {

@@ -78,6 +78,8 @@ pub(super) struct RawModule {
     #[serde(default)]
     pub baud: Option<Spanned<i64>>,
     #[serde(default)]
+    pub fast_sync_read: Option<Spanned<bool>>,
+    #[serde(default)]
     pub interface: Option<Spanned<String>>,
     #[serde(default)]
     pub seed: Option<Spanned<i64>>,

@@ -12,6 +12,27 @@ use rig_drivers::dynamixel::{Bus, Error, Port};
 
 use crate::calibration::Calibration;
 
+/// The response timeout of the set-up writes (at least; a bus with a longer one keeps it).
+pub const SETUP_TIMEOUT: Duration = Duration::from_millis(100);
+/// Attempts of each set-up step before the chain is refused.
+pub const SETUP_ATTEMPTS: u32 = 3;
+
+/// Run one set-up step, again after an answer that came late or damaged (the step is a ping
+/// or a write of the same value, so repeating it is harmless); any other error at once.
+fn setup_step<T>(mut step: impl FnMut() -> Result<T, Error>) -> Result<T, Error> {
+    let mut attempt = 1;
+    loop {
+        match step() {
+            Err(Error::Timeout { .. } | Error::Crc { .. } | Error::Stuffing { .. })
+                if attempt < SETUP_ATTEMPTS =>
+            {
+                attempt += 1;
+            }
+            r => return r,
+        }
+    }
+}
+
 /// How a chain reads its servos each tick.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ChainOptions {
@@ -114,16 +135,21 @@ impl<P: Port> Chain<P> {
         return_delay: u8,
     ) -> Result<Self, (String, u8, Error)> {
         let mut slots = Vec::with_capacity(servos.len());
+        // Set-up is not bound to a tick: give each answer time for a busy host (the paced mock
+        // runs as a process of its own) and try each step again after a late or damaged
+        // answer, so one scheduling hiccup at start-up does not refuse the whole chain.
+        let setup_timeout = bus.timeout().max(SETUP_TIMEOUT);
+        bus.set_timeout(setup_timeout);
         for servo in servos {
             let id = servo.id;
             let fail = |e| (servo.name.clone(), id, e);
-            let model = bus.model_of(id).map_err(fail)?;
+            let model = setup_step(|| bus.model_of(id)).map_err(fail)?;
             // Operating Mode and Return Delay Time are EEPROM: writable only with the torque off.
-            bus.set_torque(id, false).map_err(fail)?;
-            bus.set_return_delay_time(id, return_delay).map_err(fail)?;
-            bus.write_item(id, ct::OPERATING_MODE, super::VELOCITY_MODE)
+            setup_step(|| bus.set_torque(id, false)).map_err(fail)?;
+            setup_step(|| bus.set_return_delay_time(id, return_delay)).map_err(fail)?;
+            setup_step(|| bus.write_item(id, ct::OPERATING_MODE, super::VELOCITY_MODE))
                 .map_err(fail)?;
-            bus.set_torque(id, true).map_err(fail)?;
+            setup_step(|| bus.set_torque(id, true)).map_err(fail)?;
             slots.push(Slot {
                 servo,
                 model,

@@ -243,6 +243,7 @@ pub fn open_dynamixel_chains(
         let options = ChainOptions {
             // A missing servo may cost one tick, no more.
             response_slack: config.period,
+            fast_sync_read: c.fast_sync_read,
             ..ChainOptions::default()
         };
         let sources = DynamixelSource::open_chain(bus, servos, clock.clone(), options)?;
