@@ -113,6 +113,10 @@ fn draw_header(view: &View, ui: &Ui, area: Rect, buf: &mut Buffer) {
             let size = rec
                 .bytes
                 .map_or_else(String::new, |b| format!(" · {}", size_text(b)));
+            let size = match rec.rotations {
+                0 => size,
+                n => format!("{size} · file {} (rotated)", n + 1),
+            };
             Line::from(vec![
                 Span::styled("● REC ", Style::new().fg(Color::Red)),
                 Span::raw(format!(

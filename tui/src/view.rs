@@ -80,6 +80,8 @@ pub struct RecordingView {
     pub since_s: f64,
     /// The file's size on disk, bytes (filled in by the terminal loop).
     pub bytes: Option<u64>,
+    /// Files the recording has rotated out of so far (the status names a new file each time).
+    pub rotations: u32,
     /// The last finished recording's summary line (or error).
     pub last: Option<String>,
 }
@@ -146,6 +148,7 @@ impl View {
                 self.recording.file = Some(file);
                 self.recording.since_s = tick as f64 * self.period_s;
                 self.recording.bytes = None;
+                self.recording.rotations = 0;
                 self.reset_stats();
             }
             Update::RecordingFinished(r) => {
@@ -259,11 +262,17 @@ impl View {
                 self.reset_stats();
             }
         }
-        if s.file.is_none() {
-            self.recording.file = None;
-        } else if self.recording.file.is_none() {
+        match (&s.file, &self.recording.file) {
+            (None, _) => self.recording.file = None,
             // Attached to a stream: the file is known from the status alone.
-            self.recording.file = s.file.clone();
+            (Some(_), None) => self.recording.file = s.file.clone(),
+            // The recording went on into its next file (rotation by time or size).
+            (Some(now), Some(was)) if now != was => {
+                self.recording.file = s.file.clone();
+                self.recording.bytes = None;
+                self.recording.rotations += 1;
+            }
+            _ => {}
         }
         self.status = s;
     }

@@ -243,3 +243,29 @@ fn four_wheels_fit_80_by_24() {
     assert!(rows[2].contains("HIL: no model"), "{}", rows[2]);
     assert!(rows[1].contains("not recording · r starts a recording"));
 }
+
+#[test]
+fn a_rotated_recording_shows_its_current_file_and_how_many_came_before() {
+    let mut v = fixed_view();
+    let mut s = status(10.995, 2199, 2200);
+    s.file = Some(PathBuf::from("/data/hil-diff2-001.mcap"));
+    v.apply(Update::Status(s.clone()));
+    // The same file again is no new rotation.
+    v.apply(Update::Status(s.clone()));
+    assert_eq!(v.recording.rotations, 1);
+    s.file = Some(PathBuf::from("/data/hil-diff2-002.mcap"));
+    v.apply(Update::Status(s));
+    v.recording.bytes = Some(52_000);
+    let rows = screen(&v, 160, 48);
+    assert!(
+        rows[1].contains("/data/hil-diff2-002.mcap · 52 kB · file 3 (rotated)"),
+        "{}",
+        rows[1]
+    );
+    // A new recording starts counting again.
+    v.apply(Update::RecordingStarted {
+        tick: 2300,
+        file: PathBuf::from("/data/next.mcap"),
+    });
+    assert_eq!(v.recording.rotations, 0);
+}
