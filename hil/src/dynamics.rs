@@ -18,6 +18,7 @@
 use nalgebra::{Matrix2, Matrix3, Vector2};
 
 use crate::kinematics::{Kinematics, Mobility, Twist};
+use crate::math::tanh;
 use crate::params::{Params, WheelKind};
 use crate::{HilError, Result, Scalar};
 
@@ -128,12 +129,13 @@ impl Body {
     }
 
     /// Rolling-resistance torque on a wheel turning at `speed_rad_s`, N·m (opposes the speed).
+    #[inline]
     pub fn rolling_torque_nm(&self, speed_rad_s: Scalar) -> Scalar {
         let speed_m_s = speed_rad_s * self.radius_m;
         self.rolling_coefficient
             * self.wheel_load_n
             * self.radius_m
-            * (speed_m_s / self.slip_speed_m_s).tanh()
+            * tanh(speed_m_s / self.slip_speed_m_s)
     }
 
     /// Ground loads for body twist `u` and wheel speeds `ω`: returns the wrench on the body at
@@ -155,6 +157,7 @@ impl Body {
     ///   in turns (positive work) and counts half its loss when strafing.
     /// - conventional wheel: `s = f·G_i·u` with `f` sideways, `d·f = 0`: no wheel term.
     /// - casters: a force `−C·N_c·tanh(|v|/v_s)·v/|v|` at the origin, power `≤ 0`.
+    #[inline]
     pub fn ground_load_into(
         &self,
         kinematics: &Kinematics,
@@ -182,8 +185,7 @@ impl Body {
                 continue;
             }
             let slip_m_s = v.dot(&wheel.free_body) - self.radius_m * speed * drive_share;
-            let friction_n =
-                coefficient * self.wheel_load_n * (slip_m_s / self.slip_speed_m_s).tanh();
+            let friction_n = coefficient * self.wheel_load_n * tanh(slip_m_s / self.slip_speed_m_s);
             let force = -wheel.free_body * friction_n;
             let p = wheel.position_body_m;
             wrench += Twist::new(force.x, force.y, p.x * force.y - p.y * force.x);
@@ -195,7 +197,7 @@ impl Body {
             if speed > 0.0 {
                 let magnitude = self.caster_coefficient
                     * self.caster_load_n
-                    * (speed / self.slip_speed_m_s).tanh();
+                    * tanh(speed / self.slip_speed_m_s);
                 let force = -v * (magnitude / speed);
                 wrench += Twist::new(force.x, force.y, 0.0);
             }
@@ -218,6 +220,7 @@ impl Body {
     }
 
     /// Centripetal and Coriolis wrench `b(u)` of a centre of mass off the origin.
+    #[inline]
     pub fn bias_wrench(&self, twist_body: &Twist) -> Twist {
         let (vx, vy, w) = (twist_body.x, twist_body.y, twist_body.z);
         let (cx, cy) = (self.com_body_m.x, self.com_body_m.y);
@@ -229,6 +232,7 @@ impl Body {
     }
 
     /// Rate of change of the twist for a generalised force (body wrench at the origin).
+    #[inline]
     pub fn acceleration(&self, generalised_force: &Twist) -> Twist {
         self.acceleration_map * generalised_force
     }

@@ -47,6 +47,7 @@ pub struct WheelGeometry {
 
 impl WheelGeometry {
     /// Velocity of the contact point for a body twist, body frame, m/s.
+    #[inline]
     pub fn contact_velocity_m_s(&self, twist_body: &Twist) -> Vector2<Scalar> {
         let p = self.position_body_m;
         Vector2::new(
@@ -165,6 +166,7 @@ impl Kinematics {
     }
 
     /// Rows of the inverse Jacobian `J` (wheel speed rad/s per unit of vx, vy, wz).
+    #[inline]
     pub fn inverse_rows(&self) -> &[Twist] {
         &self.inverse_rows
     }
@@ -176,6 +178,7 @@ impl Kinematics {
 
     /// Inverse kinematics into a caller's buffer (no allocation): wheel speeds, rad/s.
     /// `wheel_speeds_rad_s` must hold [`Self::wheel_count`] values; extra entries are left alone.
+    #[inline]
     pub fn inverse_into(&self, twist_body: &Twist, wheel_speeds_rad_s: &mut [Scalar]) {
         for (out, row) in wheel_speeds_rad_s.iter_mut().zip(&self.inverse_rows) {
             *out = row.dot(twist_body);

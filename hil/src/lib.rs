@@ -42,6 +42,7 @@ mod error;
 pub mod fit;
 pub mod kinematics;
 pub mod lockstep;
+mod math;
 pub mod mock_robot;
 pub mod motor;
 pub mod params;

@@ -11,6 +11,7 @@
 //! (`V·i < 0`, energy flowing back). The electronics' standby current adds to the winding
 //! current; on the MX-64 class it is of the order of the running current.
 
+use crate::math::tanh;
 use crate::params::{DriveParams, MotorParams};
 use crate::Scalar;
 
@@ -56,19 +57,22 @@ impl Motor {
     }
 
     /// Back-EMF constant referred to the output shaft, V·s/rad.
+    #[inline]
     pub fn output_back_emf_v_s_per_rad(&self) -> Scalar {
         self.params.back_emf_constant_v_s_per_rad * self.params.gear_ratio
     }
 
     /// Gearbox friction at output speed `speed_rad_s`, N·m (positive opposes positive speed).
+    #[inline]
     pub fn friction_nm(&self, speed_rad_s: Scalar) -> Scalar {
         let m = &self.params;
-        m.coulomb_friction_nm * (speed_rad_s / m.friction_speed_rad_s).tanh()
+        m.coulomb_friction_nm * tanh(speed_rad_s / m.friction_speed_rad_s)
             + m.viscous_friction_nm_s_per_rad * speed_rad_s
     }
 
     /// The drive's voltage for a commanded and an actual output speed, V, limited to the supply.
     /// Advances the servo's integrator by one step.
+    #[inline]
     fn drive_voltage_v(&mut self, command_rad_s: Scalar, speed_rad_s: Scalar) -> Scalar {
         let supply = self.params.supply_voltage_v;
         let feed_forward = self.output_back_emf_v_s_per_rad() * command_rad_s;
@@ -106,12 +110,14 @@ impl Motor {
 
     /// Advance one step: the drive sets the voltage from the command and the present output
     /// speed, the current follows, and the output torque results.
+    #[inline]
     pub fn step(&mut self, command_rad_s: Scalar, speed_rad_s: Scalar) -> MotorOutput {
         let voltage = self.drive_voltage_v(command_rad_s, speed_rad_s);
         self.step_voltage(voltage, speed_rad_s)
     }
 
     /// Advance one step with `voltage` on the winding (an open-loop PWM duty × supply), V.
+    #[inline]
     pub fn step_voltage(&mut self, voltage: Scalar, speed_rad_s: Scalar) -> MotorOutput {
         let m = &self.params;
         let steady_a =
@@ -134,6 +140,7 @@ impl Motor {
 
     /// Advance one step with the output off: the winding current decays through the driver's
     /// freewheel path and none is drawn from the supply but the electronics' idle current.
+    #[inline]
     pub fn step_off(&mut self, speed_rad_s: Scalar) -> MotorOutput {
         self.current_a *= self.decay;
         self.error_integral_rad = 0.0;
@@ -146,6 +153,7 @@ impl Motor {
     }
 
     /// Torque at the output shaft for the present current and speed, N·m.
+    #[inline]
     fn output_torque_nm(&self, speed_rad_s: Scalar) -> Scalar {
         let m = &self.params;
         let electromagnetic = m.torque_constant_nm_per_a * m.gear_ratio * self.current_a;

@@ -232,9 +232,10 @@ impl Simulator {
         let mut commands = vec![0.0; n];
         let mut drives = vec![WheelDrive::Off; n];
         let supply = p.motor.supply_voltage_v;
+        let mut started = 0;
         for step in 0..=total_steps {
             let t_s = step as Scalar * step_s;
-            let setpoint = self.trajectory.setpoint(t_s);
+            let setpoint = self.trajectory.setpoint_walking(t_s, &mut started);
             let command = limiter.step(&setpoint, step_s);
             self.kinematics.inverse_into(&command, &mut commands);
             for (d, c) in drives.iter_mut().zip(&commands) {

@@ -341,6 +341,21 @@ impl Trajectory {
         }
     }
 
+    /// [`Self::setpoint`] for times that never decrease: `started` holds the number of moves
+    /// started by the previous call (0 before the first) and is advanced past the moves started
+    /// by `t_s`, so a run walks the moves once instead of searching them every step. The same
+    /// set-point as [`Self::setpoint`] for the same `t_s`.
+    #[inline]
+    pub fn setpoint_walking(&self, t_s: Scalar, started: &mut usize) -> Twist {
+        while self.moves.get(*started).is_some_and(|m| m.start_s <= t_s) {
+            *started += 1;
+        }
+        match started.checked_sub(1).map(|i| &self.moves[i]) {
+            Some(m) if t_s < m.start_s + m.duration_s => m.twist_body,
+            _ => Twist::zeros(),
+        }
+    }
+
     /// Check that the moves are in time order and do not overlap, as [`Self::setpoint`] needs.
     /// Rounding is allowed for: `start + (next − start)` may pass `next` by an ulp.
     pub fn check_order(&self) -> Result<()> {
@@ -416,6 +431,7 @@ impl RateLimiter {
     }
 
     /// Move toward `setpoint` by at most the limits times `dt_s`; returns the new twist.
+    #[inline]
     pub fn step(&mut self, setpoint: &Twist, dt_s: Scalar) -> Twist {
         for k in 0..3 {
             let max = self.limits[k] * dt_s;
@@ -559,6 +575,27 @@ mod tests {
         assert_eq!(square.setpoint(0.25), Twist::zeros());
         assert_eq!(square.setpoint(5.75), Twist::zeros());
         assert_eq!(square.setpoint(6.5), Twist::new(0.0, 0.0, 1.0));
+    }
+
+    #[test]
+    fn walking_setpoint_is_the_searched_one() {
+        let mut with_pauses = tp();
+        with_pauses.pause_s = 0.5;
+        for traj in [
+            Trajectory::square_turns(&tp()),
+            Trajectory::square_turns(&with_pauses),
+        ] {
+            let mut started = 0;
+            for k in 0..=(traj.duration_s / 0.001).ceil() as usize + 10 {
+                let t = k as f64 * 0.001;
+                assert_eq!(
+                    traj.setpoint_walking(t, &mut started),
+                    traj.setpoint(t),
+                    "t = {t}"
+                );
+            }
+            assert_eq!(started, traj.moves.len());
+        }
     }
 
     #[test]
