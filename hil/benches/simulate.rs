@@ -1,5 +1,6 @@
 //! Simulation speed: simulated seconds per wall-clock second for each configuration on the
-//! 1 m square at the 1 kHz internal step (goal: at least 1000× real time).
+//! 1 m square at the 1 kHz internal step (goal: at least 5000× real time, since a fit runs the
+//! model hundreds of times).
 //!
 //! Criterion measures one whole square per iteration (throughput in internal steps); a short
 //! plain timing afterwards prints the real-time factor, with real time (1×) as the baseline.
@@ -13,6 +14,9 @@ use std::time::{Duration, Instant};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use rig_hil::params::BUILTIN_NAMES;
 use rig_hil::{Params, Simulator, Trajectory};
+
+/// The real-time factor to reach.
+const GOAL: f64 = 5000.0;
 
 /// Moves in the long user path.
 const USER_MOVES: usize = 1000;
@@ -47,13 +51,16 @@ fn setup_user_path() -> (Simulator, f64, u64) {
     )
 }
 
-/// Simulated seconds per wall second over a few whole runs.
+/// Simulated seconds per wall second, from the fastest of a few whole runs: the machine is
+/// shared, and the fastest run is the one the least disturbed by other work.
 fn real_time_factor(sim: &Simulator, simulated_s: f64, runs: u32) -> (f64, f64) {
-    let start = Instant::now();
-    for _ in 0..runs {
-        black_box(sim.run().expect("runs"));
-    }
-    let wall_s = start.elapsed().as_secs_f64() / runs as f64;
+    let wall_s = (0..runs)
+        .map(|_| {
+            let start = Instant::now();
+            black_box(sim.run().expect("runs"));
+            start.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min);
     (simulated_s / wall_s, wall_s)
 }
 
@@ -99,20 +106,20 @@ fn bench(c: &mut Criterion) {
     );
     for name in BUILTIN_NAMES {
         let (sim, simulated_s, _) = setup(name);
-        let (factor, wall_s) = real_time_factor(&sim, simulated_s, 5);
-        let verdict = if factor >= 1000.0 { "meets" } else { "MISSES" };
-        println!("  {name:<9} {simulated_s:6.2} s simulated in {:8.3} ms: {factor:9.0}x ({verdict} the 1000x goal)", wall_s * 1e3);
+        let (factor, wall_s) = real_time_factor(&sim, simulated_s, 9);
+        let verdict = if factor >= GOAL { "meets" } else { "MISSES" };
+        println!("  {name:<9} {simulated_s:6.2} s simulated in {:8.3} ms: {factor:9.0}x ({verdict} the {GOAL}x goal)", wall_s * 1e3);
     }
     let (square, square_s, _) = setup("omni4");
     let (square_factor, _) = real_time_factor(&square, square_s, 5);
     let (user_factor, user_wall_s) = real_time_factor(&user, user_s, 3);
-    let verdict = if user_factor >= 1000.0 {
+    let verdict = if user_factor >= GOAL {
         "meets"
     } else {
         "MISSES"
     };
     println!(
-        "  omni4 on a {USER_MOVES}-move user path: {user_s:6.2} s simulated in {:8.3} ms: {user_factor:9.0}x ({verdict} the 1000x goal), {:.2}x the square's {square_factor:.0}x",
+        "  omni4 on a {USER_MOVES}-move user path: {user_s:6.2} s simulated in {:8.3} ms: {user_factor:9.0}x ({verdict} the {GOAL}x goal), {:.2}x the square's {square_factor:.0}x",
         user_wall_s * 1e3,
         user_factor / square_factor
     );
