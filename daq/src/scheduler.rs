@@ -1,9 +1,12 @@
 //! The tick scheduler: absolute deadlines on the rig's clock, lateness histogram, overruns, gaps.
 //!
 //! Tick `k` is due at `start + k · period`. [`Scheduler::wait_next`] sleeps to that absolute
-//! deadline (never "sleep one period", which drifts), on a monotonic clock finishing with a short
-//! spin so the wake-up lands within a microsecond or so of the deadline. Each tick's lateness goes
-//! into an HDR histogram.
+//! deadline (never "sleep one period", which drifts), on a monotonic clock finishing with a spin
+//! so the wake-up lands within a microsecond or so of the deadline. How long it spins is a
+//! [`Wait`]: by default it learns how late the OS wakes it ([`SpinLearner`]) and spins just that
+//! long; a fixed spin and plain sleeping stay selectable. Each tick's lateness goes into an HDR
+//! histogram; the time spun and each tick's work ([`Scheduler::tick_done`]) are the tick's CPU
+//! cost in [`TimingStats`].
 //!
 //! When `wait_next` is called after a deadline has already passed, the previous tick overran: that
 //! is counted. When one or more whole periods passed, their ticks are *missed*: the scheduler
@@ -29,6 +32,9 @@
 //! [`request_realtime`] asks Linux for `SCHED_FIFO` and `mlockall` and says (one warning line)
 //! what it could not get.
 
+mod spin;
+
+use std::fmt;
 use std::time::Duration;
 
 use hdrhistogram::Histogram;
@@ -36,23 +42,78 @@ use rig_clock::Clock;
 
 use crate::error::{Error, Result};
 
-/// How the scheduler waits.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub use spin::{AdaptiveOptions, SpinLearner};
+
+/// How the scheduler waits for a deadline on a monotonic clock (a virtual clock jumps).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Wait {
+    /// Sleep to the deadline only: the OS's wake-up latency (~0.13 ms at the median here) is the
+    /// tick's lateness. No CPU spent waiting.
+    Sleep,
+    /// Sleep until `deadline − spin`, then spin on the clock (rig's wait before the adaptive
+    /// spin: 200 µs).
+    FixedSpin(Duration),
+    /// Learn the wake-up latency and sleep until `deadline − (its quantile + margin)`, then
+    /// spin (see [`SpinLearner`]).
+    Adaptive(AdaptiveOptions),
+}
+
+impl Default for Wait {
+    fn default() -> Self {
+        Wait::Adaptive(AdaptiveOptions::default())
+    }
+}
+
+impl fmt::Display for Wait {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Wait::Sleep => write!(f, "sleep"),
+            Wait::FixedSpin(d) => write!(f, "fixed {} µs spin", d.as_micros()),
+            Wait::Adaptive(o) => write!(
+                f,
+                "adaptive spin (p{} + {} µs, ≤ {} µs)",
+                o.quantile * 100.0,
+                o.margin.as_micros(),
+                o.max_spin.as_micros()
+            ),
+        }
+    }
+}
+
+/// How the scheduler waits (by default: the adaptive spin, tick 0 one period from now).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SchedulerOptions {
-    /// On a monotonic clock, sleep until `deadline − spin`, then spin on the clock. Zero: sleep
-    /// only. Measured here: sleeping alone wakes ~0.13 ms late at the median, sleep-then-spin
-    /// 200 µs wakes ~0.1 µs late.
-    pub spin: Duration,
+    /// How to wait for each deadline on a monotonic clock.
+    pub wait: Wait,
     /// The clock time of tick 0; `None`: one period after the scheduler is made.
     pub start: Option<Duration>,
 }
 
-impl Default for SchedulerOptions {
-    fn default() -> Self {
-        SchedulerOptions {
-            spin: Duration::from_micros(200),
-            start: None,
+/// What the scheduler blocks and spins with: the OS ([`OsSleeper`]), or in tests a fake whose
+/// wake-ups come as late as the test says, on a virtual clock.
+pub trait Sleeper: Send + fmt::Debug {
+    /// Block until `clock` reads at least `t`; the wake-up may come late.
+    fn sleep_until(&mut self, clock: &Clock, t: Duration);
+
+    /// Busy-wait until `clock` reads at least `t` (a virtual clock jumps there).
+    fn spin_until(&mut self, clock: &Clock, t: Duration) {
+        if clock.is_virtual() {
+            clock.sleep_until(t);
+            return;
         }
+        while clock.now() < t {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// Sleeps with the clock's own sleep (`std::thread::sleep` on a monotonic clock).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct OsSleeper;
+
+impl Sleeper for OsSleeper {
+    fn sleep_until(&mut self, clock: &Clock, t: Duration) {
+        clock.sleep_until(t);
     }
 }
 
@@ -122,6 +183,35 @@ pub struct TimingStats {
     pub lateness_p999: Duration,
     /// Largest lateness.
     pub lateness_max: Duration,
+    /// Time spun before deadlines, all ticks together: the waiting's CPU cost.
+    pub spin_total: Duration,
+    /// The spin the scheduler uses now (learned, fixed, or zero).
+    pub spin_now: Duration,
+    /// Ticks whose work was measured ([`Scheduler::tick_done`]).
+    pub worked: u64,
+    /// Mean work of a tick: from its hand-out to [`Scheduler::tick_done`].
+    pub work_mean: Duration,
+    /// 99th percentile of a tick's work.
+    pub work_p99: Duration,
+    /// Longest work of a tick.
+    pub work_max: Duration,
+}
+
+impl TimingStats {
+    /// Mean time spun per tick.
+    pub fn spin_per_tick(&self) -> Duration {
+        self.spin_total / u32::try_from(self.ticks.max(1)).unwrap_or(u32::MAX)
+    }
+
+    /// The share of a core spent spinning: time spun over the ticks' time (ticks × period).
+    pub fn spin_fraction(&self) -> f64 {
+        let span = self.period.as_secs_f64() * self.ticks as f64;
+        if span > 0.0 {
+            self.spin_total.as_secs_f64() / span
+        } else {
+            0.0
+        }
+    }
 }
 
 /// Hands out ticks at absolute deadlines on a [`Clock`].
@@ -130,6 +220,9 @@ pub struct Scheduler {
     clock: Clock,
     period: Duration,
     options: SchedulerOptions,
+    /// `None`: the clock's own sleep, and on a virtual clock a plain jump (no spin at all).
+    sleeper: Option<Box<dyn Sleeper>>,
+    learner: Option<SpinLearner>,
     start: Duration,
     next_index: u64,
     ticks: u64,
@@ -137,6 +230,13 @@ pub struct Scheduler {
     missed: u64,
     gaps: u64,
     lateness_ns: Histogram<u64>,
+    spin_total: Duration,
+    last_spin: Duration,
+    last: Option<Tick>,
+    /// When the current tick was handed out, until [`Scheduler::tick_done`].
+    handed_out: Option<Duration>,
+    work_ns: Histogram<u64>,
+    work_total: Duration,
 }
 
 /// Largest lateness the histogram resolves (larger values count as this).
@@ -145,25 +245,116 @@ const MAX_LATENESS_NS: u64 = 60_000_000_000;
 impl Scheduler {
     /// A scheduler ticking every `period` on `clock`. Fails on a zero period.
     pub fn new(clock: Clock, period: Duration, options: SchedulerOptions) -> Result<Self> {
+        Self::build(clock, period, options, None)
+    }
+
+    /// A scheduler that sleeps and spins with `sleeper` (a fake in tests: on a virtual clock
+    /// it then goes through the same sleep, learn and spin steps as on the real one).
+    pub fn with_sleeper(
+        clock: Clock,
+        period: Duration,
+        options: SchedulerOptions,
+        sleeper: Box<dyn Sleeper>,
+    ) -> Result<Self> {
+        Self::build(clock, period, options, Some(sleeper))
+    }
+
+    fn build(
+        clock: Clock,
+        period: Duration,
+        options: SchedulerOptions,
+        sleeper: Option<Box<dyn Sleeper>>,
+    ) -> Result<Self> {
         if period.is_zero() {
             return Err(Error::ZeroPeriod);
         }
         let start = options.start.unwrap_or_else(|| clock.now() + period);
         // 3 significant digits: 1 µs resolution at 1 ms, 0.1 % everywhere.
-        let lateness_ns = Histogram::new_with_bounds(1, MAX_LATENESS_NS, 3)
-            .map_err(|e| Error::Histogram(e.to_string()))?;
-        Ok(Scheduler {
+        let histogram = || {
+            Histogram::new_with_bounds(1, MAX_LATENESS_NS, 3)
+                .map_err(|e| Error::Histogram(e.to_string()))
+        };
+        let mut s = Scheduler {
             clock,
             period,
             options,
+            sleeper,
+            learner: None,
             start,
             next_index: 0,
             ticks: 0,
             overruns: 0,
             missed: 0,
             gaps: 0,
-            lateness_ns,
-        })
+            lateness_ns: histogram()?,
+            spin_total: Duration::ZERO,
+            last_spin: Duration::ZERO,
+            last: None,
+            handed_out: None,
+            work_ns: histogram()?,
+            work_total: Duration::ZERO,
+        };
+        s.set_wait(options.wait);
+        Ok(s)
+    }
+
+    /// Wait differently from the next tick on. An adaptive spin with the same options keeps
+    /// what it learned.
+    pub fn set_wait(&mut self, wait: Wait) {
+        self.options.wait = wait;
+        if let Wait::Adaptive(mut o) = wait {
+            // Never spin more than half a period, whatever the options say.
+            o.max_spin = o.max_spin.min(self.period / 2);
+            o.min_spin = o.min_spin.min(o.max_spin);
+            if self.learner.as_ref().map(SpinLearner::options) != Some(&o) {
+                self.learner = Some(SpinLearner::new(o));
+            }
+        }
+    }
+
+    /// Sleep and spin with `sleeper` from the next tick on.
+    pub fn set_sleeper(&mut self, sleeper: Box<dyn Sleeper>) {
+        self.sleeper = Some(sleeper);
+    }
+
+    /// How it waits now.
+    pub fn wait(&self) -> Wait {
+        self.options.wait
+    }
+
+    /// The adaptive spin's learner (present once an adaptive wait was chosen).
+    pub fn learner(&self) -> Option<&SpinLearner> {
+        self.learner.as_ref()
+    }
+
+    /// The tick handed out last.
+    pub fn last_tick(&self) -> Option<Tick> {
+        self.last
+    }
+
+    /// How long it spun before the last tick's deadline.
+    pub fn last_spin(&self) -> Duration {
+        self.last_spin
+    }
+
+    /// The tick handed out last is done: its work (the time since [`Scheduler::wait_next`]
+    /// returned it) goes into the work statistics. Once per tick; a second call does nothing.
+    pub fn tick_done(&mut self) {
+        if let Some(at) = self.handed_out.take() {
+            let worked = self.clock.now().saturating_sub(at);
+            self.work_total += worked;
+            let ns = u64::try_from(worked.as_nanos()).unwrap_or(u64::MAX);
+            self.work_ns.saturating_record(ns.clamp(1, MAX_LATENESS_NS));
+        }
+    }
+
+    /// The spin before the next deadline.
+    fn spin_now(&self) -> Duration {
+        match self.options.wait {
+            Wait::Sleep => Duration::ZERO,
+            Wait::FixedSpin(d) => d,
+            Wait::Adaptive(_) => self.learner.as_ref().map_or(Duration::ZERO, |l| l.spin()),
+        }
     }
 
     /// The tick period.
@@ -184,6 +375,7 @@ impl Scheduler {
     /// Wait for the next tick and return it. Never returns early; if deadlines passed while the
     /// caller worked, returns at once with the overrun (and any gap) counted.
     pub fn wait_next(&mut self) -> Tick {
+        self.last_spin = Duration::ZERO;
         let mut index = self.next_index;
         let mut deadline = self.deadline_of(index);
         let now = self.clock.now();
@@ -208,24 +400,45 @@ impl Scheduler {
         self.lateness_ns.saturating_record(ns.min(MAX_LATENESS_NS));
         self.ticks += 1;
         self.next_index = index + 1;
-        Tick {
+        self.handed_out = Some(self.clock.now());
+        let tick = Tick {
             index,
             deadline,
             lateness,
             missed_before,
-        }
+        };
+        self.last = Some(tick);
+        tick
     }
 
-    fn sleep_to(&self, deadline: Duration) {
-        if self.clock.is_virtual() || self.options.spin.is_zero() {
-            self.clock.sleep_until(deadline);
-            return;
+    fn sleep_to(&mut self, deadline: Duration) {
+        if self.sleeper.is_none() {
+            if self.clock.is_virtual() {
+                self.clock.sleep_until(deadline);
+                return;
+            }
+            // The OS sleeper, made on first use so a virtual clock never holds one.
+            self.sleeper = Some(Box::new(OsSleeper));
         }
-        self.clock
-            .sleep_until(deadline.saturating_sub(self.options.spin));
-        // The last stretch on the CPU: the kernel's wake-up is ~0.1 ms late at best.
-        while self.clock.now() < deadline {
-            std::hint::spin_loop();
+        let spin = self.spin_now();
+        let Some(sleeper) = self.sleeper.as_mut() else {
+            return;
+        };
+        let target = deadline.saturating_sub(spin);
+        if self.clock.now() < target {
+            sleeper.sleep_until(&self.clock, target);
+            if let (Wait::Adaptive(_), Some(l)) = (self.options.wait, self.learner.as_mut()) {
+                // How late the OS woke us: what the next spins must cover.
+                l.observe(self.clock.now().saturating_sub(target));
+            }
+        }
+        // The last stretch on the CPU (also if a sleep returned early: never hand out early).
+        let from = self.clock.now();
+        if from < deadline {
+            sleeper.spin_until(&self.clock, deadline);
+            let spun = self.clock.now().saturating_sub(from);
+            self.last_spin = spun;
+            self.spin_total += spun;
         }
     }
 
@@ -242,6 +455,13 @@ impl Scheduler {
             lateness_p99: q(0.99),
             lateness_p999: q(0.999),
             lateness_max: Duration::from_nanos(self.lateness_ns.max()),
+            spin_total: self.spin_total,
+            spin_now: self.spin_now(),
+            worked: self.work_ns.len(),
+            work_mean: self.work_total
+                / u32::try_from(self.work_ns.len().max(1)).unwrap_or(u32::MAX),
+            work_p99: Duration::from_nanos(self.work_ns.value_at_quantile(0.99)),
+            work_max: Duration::from_nanos(self.work_ns.max()),
         }
     }
 
@@ -345,5 +565,158 @@ mod tests {
         assert_eq!((st.overruns, st.missed, st.gaps), (1, 0, 0));
         // The histogram holds 0 and 1.3 ms: max within hdr's 0.1 %.
         assert!(st.lateness_max.as_micros().abs_diff(1_300) <= 2);
+    }
+
+    /// Wakes `late` behind every time asked for, on a virtual clock, and remembers the times.
+    #[derive(Debug)]
+    struct LateSleeper {
+        late: Vec<Duration>,
+        asked: std::sync::Arc<std::sync::Mutex<Vec<Duration>>>,
+    }
+
+    impl Sleeper for LateSleeper {
+        fn sleep_until(&mut self, clock: &Clock, t: Duration) {
+            let mut asked = self.asked.lock().unwrap();
+            let late = self.late[asked.len() % self.late.len()];
+            asked.push(t);
+            clock.sleep_until(t + late);
+        }
+    }
+
+    type Asked = std::sync::Arc<std::sync::Mutex<Vec<Duration>>>;
+
+    fn faked(wait: Wait, late: &[u64]) -> (Clock, Scheduler, Asked) {
+        let clock = Clock::virtual_clock();
+        let asked = Asked::default();
+        let sleeper = LateSleeper {
+            late: late.iter().map(|&us| Duration::from_micros(us)).collect(),
+            asked: asked.clone(),
+        };
+        let options = SchedulerOptions { wait, start: None };
+        let s = Scheduler::with_sleeper(clock.clone(), P, options, Box::new(sleeper)).unwrap();
+        (clock, s, asked)
+    }
+
+    const US: Duration = Duration::from_micros(1);
+
+    #[test]
+    fn adaptive_spin_learns_the_wake_up_latency_and_spins_only_that_long() {
+        // The OS wakes 130 µs late every time; the first 50 wake-ups (the warm-up) spin 1 ms.
+        let (clock, mut s, asked) = faked(Wait::default(), &[130]);
+        for k in 0..250u64 {
+            let t = s.wait_next();
+            assert_eq!(t.lateness, Duration::ZERO, "tick {k}");
+            assert_eq!(clock.now(), t.deadline);
+            let spin = if k < 50 { 1_000 } else { 185 };
+            assert_eq!(asked.lock().unwrap()[k as usize], t.deadline - spin * US);
+            // Spun: the spin less the 130 µs the OS was late.
+            assert_eq!(s.last_spin(), (spin - 130) * US, "tick {k}");
+            clock.advance(Duration::from_micros(400)); // the tick's work
+            s.tick_done();
+        }
+        let st = s.stats();
+        assert_eq!(st.spin_now, 185 * US);
+        assert_eq!(st.spin_total, 870 * US * 50 + 55 * US * 200);
+        assert_eq!(st.spin_per_tick(), Duration::from_nanos(218_000));
+        assert!((st.spin_fraction() - 0.0436).abs() < 1e-12);
+        assert_eq!(st.worked, 250);
+        assert_eq!(st.work_mean, 400 * US);
+        assert!(st.work_p99.abs_diff(400 * US) <= US);
+        assert_eq!(s.learner().map(SpinLearner::observed), Some(250));
+    }
+
+    #[test]
+    fn a_fixed_spin_shorter_than_the_wake_up_latency_makes_every_tick_late() {
+        let (_, mut s, asked) = faked(Wait::FixedSpin(200 * US), &[300]);
+        for _ in 0..100 {
+            let t = s.wait_next();
+            assert_eq!(t.lateness, 100 * US);
+            assert_eq!(s.last_spin(), Duration::ZERO);
+            s.tick_done();
+        }
+        assert_eq!(asked.lock().unwrap()[99], P * 100 - 200 * US);
+        let st = s.stats();
+        assert!(st.lateness_p50.abs_diff(100 * US) <= US);
+        assert_eq!((st.spin_total, st.spin_now), (Duration::ZERO, 200 * US));
+        // The adaptive spin, same wake-ups, from the 51st tick on: on time, 53 µs spun.
+        let (_, mut s, _) = faked(Wait::default(), &[300]);
+        let late: Vec<Duration> = (0..100).map(|_| s.wait_next().lateness).collect();
+        assert!(late.iter().all(|l| l.is_zero()), "{late:?}");
+        assert_eq!(s.last_spin(), 53 * US); // 300 µs → 303 µs + 50 µs − 300 µs
+    }
+
+    #[test]
+    fn plain_sleep_spins_nothing_and_the_wake_up_latency_is_the_lateness() {
+        let (_, mut s, asked) = faked(Wait::Sleep, &[120, 160]);
+        let late: Vec<u128> = (0..4).map(|_| s.wait_next().lateness.as_micros()).collect();
+        assert_eq!(late, [120, 160, 120, 160]);
+        assert_eq!(asked.lock().unwrap()[..2], [P, P * 2]);
+        let st = s.stats();
+        assert_eq!(
+            (st.spin_total, st.spin_now),
+            (Duration::ZERO, Duration::ZERO)
+        );
+        assert_eq!(st.spin_fraction(), 0.0);
+    }
+
+    #[test]
+    fn a_burst_of_late_wake_ups_is_caught_up_with_within_six_ticks() {
+        // 1 000 quiet wake-ups at 80 µs, then the host stalls: 2 ms late, for 200 ticks.
+        let late: Vec<u64> = (0..1_200)
+            .map(|k| if k < 1_000 { 80 } else { 2_000 })
+            .collect();
+        let (_, mut s, _) = faked(Wait::default(), &late);
+        let ticks: Vec<Tick> = (0..1_200).map(|_| s.wait_next()).collect();
+        assert!(ticks[50..1_000].iter().all(|t| t.lateness.is_zero()));
+        // 0.995 of the 1 006 wake-ups known by then lets 5 through; the 6th raises the spin to
+        // its 2 ms ceiling: the rest of the burst is on time (the OS 2 ms late, the spin 2 ms).
+        let late_in_burst = ticks[1_000..]
+            .iter()
+            .filter(|t| !t.lateness.is_zero())
+            .count();
+        assert_eq!(late_in_burst, 6);
+        assert_eq!(s.stats().spin_now, Duration::from_millis(2));
+    }
+
+    #[test]
+    fn switching_the_wait_keeps_what_the_adaptive_spin_learned() {
+        let (_, mut s, _) = faked(Wait::default(), &[90]);
+        for _ in 0..60 {
+            s.wait_next();
+        }
+        let learned = s.stats().spin_now;
+        assert_eq!(learned, 141 * US); // 90 µs (its bucket's edge: 91 µs) + 50 µs
+        s.set_wait(Wait::FixedSpin(200 * US));
+        s.wait_next();
+        assert_eq!(s.stats().spin_now, 200 * US);
+        s.set_wait(Wait::default());
+        assert_eq!(s.stats().spin_now, learned);
+        assert_eq!(s.learner().map(SpinLearner::observed), Some(60));
+        // A spin that would take more than half the period is capped there.
+        let (_, s, _) = faked(
+            Wait::Adaptive(AdaptiveOptions {
+                max_spin: Duration::from_millis(4),
+                initial_spin: Duration::from_millis(4),
+                ..AdaptiveOptions::default()
+            }),
+            &[0],
+        );
+        assert_eq!(s.stats().spin_now, P / 2);
+    }
+
+    #[test]
+    fn a_virtual_clock_without_a_sleeper_jumps_and_spins_nothing() {
+        let clock = Clock::virtual_clock();
+        let mut s = Scheduler::new(clock.clone(), P, SchedulerOptions::default()).unwrap();
+        for _ in 0..10 {
+            s.wait_next();
+            clock.advance(Duration::from_micros(700));
+            s.tick_done();
+            s.tick_done(); // a second call adds nothing
+        }
+        let st = s.stats();
+        assert_eq!(st.spin_total, Duration::ZERO);
+        assert_eq!((st.worked, st.work_mean), (10, 700 * US));
+        assert_eq!(s.learner().map(SpinLearner::observed), Some(0));
     }
 }

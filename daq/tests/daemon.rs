@@ -706,3 +706,84 @@ fn an_unplugged_module_stops_every_motor_in_the_same_tick() {
         stop.text
     );
 }
+
+/// The numbers after `before` in `line`, up to the next space or `)`: `"spin 12 µs"` → 12.
+fn number_after(line: &str, before: &str) -> f64 {
+    let at = line
+        .find(before)
+        .unwrap_or_else(|| panic!("{before:?} in {line}"))
+        + before.len();
+    let text: String = line[at..]
+        .chars()
+        .take_while(|c| c.is_ascii_digit() || *c == '.')
+        .collect();
+    text.parse()
+        .unwrap_or_else(|_| panic!("a number after {before:?} in {line}"))
+}
+
+/// On the real clock: the summary line gives the tick's CPU cost (work, spin, thread CPU)
+/// beside its lateness, the same figures as the file's last `/daq/timing` record.
+fn tick_cost_on_the_real_clock(wait: rig_daq::scheduler::Wait) -> (String, f64, f64) {
+    let dir = tempfile::tempdir().unwrap();
+    let clock = Clock::monotonic();
+    let summary = daemon::record(
+        &config(),
+        rig(&clock, vec![Counting::new(1), Counting::new(2)]),
+        RecordOptions {
+            wait,
+            ..options(dir.path(), 500)
+        },
+    )
+    .unwrap();
+    let line = summary.to_string();
+    let rec = reader::read(&summary.files[0]).unwrap();
+    let last = rec.timing.last().unwrap();
+    let t = &summary.timing;
+    assert_eq!(last.ticks, t.ticks);
+    // The file holds what the summary was made from.
+    assert_eq!(last.work_mean_us, t.work_mean.as_secs_f64() * 1e6);
+    assert_eq!(last.work_p99_us, t.work_p99.as_secs_f64() * 1e6);
+    assert_eq!(last.spin_us_per_tick, t.spin_per_tick().as_secs_f64() * 1e6);
+    assert_eq!(last.spin_now_us, t.spin_now.as_secs_f64() * 1e6);
+    // The spin's share of a core is the spin per tick over the period.
+    let share = last.spin_us_per_tick / last.period_us;
+    assert!((last.spin_fraction - share).abs() < 1e-6 * share.max(1.0));
+    // And the line prints them, rounded as it prints them.
+    let shown = |x: f64| format!("{x:.0}").parse::<f64>().unwrap();
+    assert_eq!(
+        number_after(&line, "tick work mean "),
+        shown(last.work_mean_us)
+    );
+    assert_eq!(number_after(&line, " µs p99 "), shown(last.work_p99_us));
+    assert_eq!(number_after(&line, ", spin "), shown(last.spin_us_per_tick));
+    assert_eq!(number_after(&line, " µs a tick ("), {
+        let pct = 100.0 * last.spin_fraction;
+        format!("{pct:.1}").parse::<f64>().unwrap()
+    });
+    assert_eq!(number_after(&line, "now "), shown(last.spin_now_us));
+    // Lateness first, the cost beside it.
+    let lateness = line.find("lateness p99").unwrap();
+    assert!(line.find("tick work mean").unwrap() > lateness, "{line}");
+    assert!(line.contains(", CPU "), "{line}");
+    (line, last.spin_us_per_tick, last.work_mean_us)
+}
+
+#[test]
+fn the_summary_gives_the_ticks_cpu_cost_as_the_file_does() {
+    use rig_daq::scheduler::Wait;
+    // Adaptive: never more spin per tick than its 2 ms ceiling; the work was measured.
+    let (line, spin_us, work_us) = tick_cost_on_the_real_clock(Wait::default());
+    assert!(spin_us <= 2_000.0, "{line}");
+    assert!(work_us > 0.0, "{line}");
+    // Plain sleep spins nothing, exactly.
+    let (line, spin_us, _) = tick_cost_on_the_real_clock(Wait::Sleep);
+    assert_eq!(spin_us, 0.0, "{line}");
+    assert!(
+        line.contains(", spin 0 µs a tick (0.0 % of a core, now 0 µs)"),
+        "{line}"
+    );
+    // A fixed spin reports itself as the spin now.
+    let fixed = Wait::FixedSpin(Duration::from_micros(300));
+    let (line, _, _) = tick_cost_on_the_real_clock(fixed);
+    assert!(line.contains("now 300 µs)"), "{line}");
+}

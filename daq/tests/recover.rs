@@ -19,7 +19,7 @@ use rig_daq::reader::{self, End};
 use rig_daq::recorder::{Recorder, RecorderOptions, Session};
 use rig_daq::recover;
 use rig_daq::sample::{Quantity, Sample, Topic, Unit};
-use rig_daq::scheduler::{Scheduler, SchedulerOptions};
+use rig_daq::scheduler::{Scheduler, SchedulerOptions, Wait};
 
 const PERIOD: Duration = Duration::from_millis(5);
 const WHEELS: u8 = 4;
@@ -69,7 +69,7 @@ fn child_records_until_killed() {
     let path = PathBuf::from(std::env::var_os("RIG_TEST_MCAP").unwrap());
     let clock = Clock::monotonic();
     let opts = SchedulerOptions {
-        spin: Duration::ZERO,
+        wait: Wait::Sleep,
         ..Default::default()
     };
     let mut sched = Scheduler::new(clock.clone(), PERIOD, opts).unwrap();

@@ -46,6 +46,50 @@ pub struct Args {
     /// unit files keep working.
     #[arg(long, hide = true, conflicts_with = "no_realtime")]
     pub realtime: bool,
+    /// How the tick thread waits for each deadline: `adaptive` (learns the OS's wake-up latency
+    /// and spins just that long), a fixed spin such as `200us`, or `sleep` (no spin).
+    #[arg(long, value_name = "HOW", default_value = "adaptive", value_parser = parse_spin)]
+    pub spin: Spin,
+}
+
+/// `--spin`: how the tick thread waits (see `rig_daq::scheduler::Wait`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Spin {
+    /// Learn the wake-up latency, spin just that long.
+    Adaptive,
+    /// Spin this many microseconds before each deadline.
+    FixedUs(u64),
+    /// Sleep only.
+    Sleep,
+}
+
+impl Spin {
+    /// The scheduler's wait.
+    pub fn wait(self) -> rig_daq::scheduler::Wait {
+        use rig_daq::scheduler::Wait;
+        match self {
+            Spin::Adaptive => Wait::default(),
+            Spin::FixedUs(us) => Wait::FixedSpin(Duration::from_micros(us)),
+            Spin::Sleep => Wait::Sleep,
+        }
+    }
+}
+
+/// `adaptive`, `sleep`, or a duration such as `200us`, `1ms` (a fixed spin).
+pub fn parse_spin(s: &str) -> Result<Spin, String> {
+    match s {
+        "adaptive" => Ok(Spin::Adaptive),
+        "sleep" => Ok(Spin::Sleep),
+        _ => {
+            let d = parse_duration(s).map_err(|e| format!("{e} (or `adaptive`, `sleep`)"))?;
+            let us = u64::try_from(d.as_nanos().div_ceil(1_000)).unwrap_or(u64::MAX);
+            Ok(if us == 0 {
+                Spin::Sleep
+            } else {
+                Spin::FixedUs(us)
+            })
+        }
+    }
 }
 
 /// `s` as a number and the unit after it (`1.5GB` → 1.5, `GB`); `what` and `try_` word the
@@ -185,6 +229,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             realtime: !args.no_realtime,
             rotate_bytes: args.rotate_size,
             rotate_every: args.rotate_every,
+            wait: args.spin.wait(),
             ..RecordOptions::default()
         },
         &mut commander,
@@ -297,6 +342,7 @@ mod tests {
                 rotate_every: None,
                 no_realtime: false,
                 realtime: false,
+                spin: Spin::Adaptive,
             }
         );
         let rotated = Cli::try_parse_from([
@@ -314,6 +360,14 @@ mod tests {
         assert_eq!(rotated.rotate_size, Some(100_000_000));
         assert_eq!(rotated.rotate_every, Some(Duration::from_secs(600)));
         assert!(rotated.no_realtime);
+        let spin = |how: &str| {
+            Cli::try_parse_from(["rig", "-c", "r.toml", "--spin", how]).map(|c| c.args.spin)
+        };
+        assert_eq!(spin("200us").unwrap(), Spin::FixedUs(200));
+        assert_eq!(spin("1ms").unwrap(), Spin::FixedUs(1_000));
+        assert_eq!(spin("sleep").unwrap(), Spin::Sleep);
+        assert_eq!(spin("adaptive").unwrap(), Spin::Adaptive);
+        assert!(spin("fast").is_err());
         // The old flag is still accepted, but not together with its opposite.
         assert!(Cli::try_parse_from(["rig", "-c", "r.toml", "--realtime"]).is_ok());
         assert!(

@@ -120,6 +120,9 @@ pub struct RecordOptions {
     /// Stop every motor at once when a drive module's link fails or a sensor that answered
     /// stops answering (HIL runs), instead of counting the loss and going on (recordings).
     pub stop_on_fault: bool,
+    /// How the tick thread waits for each deadline on the real clock (default: the adaptive
+    /// spin; `rig record --spin` chooses).
+    pub wait: crate::scheduler::Wait,
     /// Open without a file: the ticks run (commands, polls, the live stream) and nothing is
     /// recorded until a recording is attached ([`TickLoop::attach_recording`]); the terminal
     /// UI starts this way.

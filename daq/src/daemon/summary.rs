@@ -166,9 +166,7 @@ pub struct RecordSummary {
     pub outside_calibration: Vec<(u32, u64)>,
     /// Why it ended.
     pub stop: StopCause,
-    /// 99th percentile of a tick's work (commands, polls, hand-off), on the rig's clock.
-    pub work_p99: Duration,
-    /// The tick thread's CPU time per tick, where the OS tells it.
+    /// The tick thread's CPU time per tick (work and spin), where the OS tells it.
     pub cpu_per_tick: Option<Duration>,
     /// Drive modules' links that were down, in the order they went down (each is also a
     /// `link_lost` and a `link_back` event on `/daq/events`).
@@ -210,10 +208,17 @@ impl fmt::Display for RecordSummary {
             self.timing.lateness_p99.as_secs_f64() * 1e3,
         )?;
         if !self.virtual_time {
+            // The tick's CPU cost: its work, the spin before its deadline, the thread's total.
+            let t = &self.timing;
             write!(
                 f,
-                ", tick work p99 {:.3} ms",
-                self.work_p99.as_secs_f64() * 1e3
+                ", tick work mean {:.0} µs p99 {:.0} µs, spin {:.0} µs a tick ({:.1} % of a core, \
+                 now {:.0} µs)",
+                t.work_mean.as_secs_f64() * 1e6,
+                t.work_p99.as_secs_f64() * 1e6,
+                t.spin_per_tick().as_secs_f64() * 1e6,
+                100.0 * t.spin_fraction(),
+                t.spin_now.as_secs_f64() * 1e6,
             )?;
             if let Some(cpu) = self.cpu_per_tick {
                 let period = self.timing.period.as_secs_f64();
@@ -307,7 +312,6 @@ mod tests {
             clocks,
             outside_calibration: Vec::new(),
             stop: StopCause::Duration,
-            work_p99: Duration::ZERO,
             cpu_per_tick: None,
             link_gaps: Vec::new(),
         }

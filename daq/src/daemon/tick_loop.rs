@@ -78,9 +78,8 @@ pub struct TickLoop {
     events: Vec<(String, String)>,
     /// The commander's description at the last tick, to log a line when it changes.
     last_described: Option<String>,
-    /// Thread CPU time at the first tick, and wall time spent inside ticks.
+    /// Thread CPU time at the first tick.
     cpu_start: Option<Duration>,
-    work: hdrhistogram::Histogram<u64>,
     /// Per source: whether its command or poll failed this tick.
     failed: Vec<bool>,
     /// Per source: since when (tick, host time) its link is down.
@@ -160,17 +159,20 @@ impl TickLoop {
             tracing::info!(?grant, "realtime");
         }
         // Made last: tick 0 is due one period from now.
-        let scheduler =
-            match Scheduler::new(clock.clone(), config.period, SchedulerOptions::default()) {
-                Ok(s) => s,
-                Err(e) => {
-                    // Finish the (empty) file rather than leave it unfinished.
-                    if let Some(writer) = writer {
-                        writer.finish()?;
-                    }
-                    return Err(e.into());
+        let scheduler_options = SchedulerOptions {
+            wait: options.wait,
+            start: None,
+        };
+        let scheduler = match Scheduler::new(clock.clone(), config.period, scheduler_options) {
+            Ok(s) => s,
+            Err(e) => {
+                // Finish the (empty) file rather than leave it unfinished.
+                if let Some(writer) = writer {
+                    writer.finish()?;
                 }
-            };
+                return Err(e.into());
+            }
+        };
         let period_s = config.period.as_secs_f64();
         let n = config.wheels.len();
         // Per wheel, the calibrated currents its calibration file's points covered: a calibration
@@ -209,13 +211,6 @@ impl TickLoop {
             events: Vec::new(),
             last_described: None,
             cpu_start: None,
-            // 1 µs … 10 s, 3 significant figures: a tick's work time.
-            work: hdrhistogram::Histogram::new_with_bounds(1, 10_000_000, 3).map_err(|e| {
-                DaemonError::Setup {
-                    what: "work histogram",
-                    error: std::io::Error::other(e.to_string()),
-                }
-            })?,
             failed: vec![false; rig.sources.len()],
             down: vec![None; rig.sources.len()],
             link_gaps: Vec::new(),
@@ -318,6 +313,12 @@ impl TickLoop {
         &self.scheduler
     }
 
+    /// The scheduler, to change how it waits between ticks ([`Scheduler::set_wait`]; a
+    /// benchmark interleaving wait methods in one run).
+    pub fn scheduler_mut(&mut self) -> &mut Scheduler {
+        &mut self.scheduler
+    }
+
     /// The latest calibrated current sample per wheel (config order).
     pub fn latest(&self) -> &[Option<Sample>] {
         &self.latest
@@ -385,8 +386,7 @@ impl TickLoop {
             self.stop.get_or_insert(StopCause::Finished);
         }
         self.hand_off(&tick, t, samples);
-        let worked = self.clock.now().saturating_sub(woke);
-        let _ = self.work.record((worked.as_micros() as u64).max(1));
+        self.scheduler.tick_done();
         TickOutcome::Continue
     }
 
@@ -747,7 +747,6 @@ impl TickLoop {
                 .map(|(&n, &k)| (n, k))
                 .collect(),
             stop,
-            work_p99: Duration::from_micros(self.work.value_at_quantile(0.99)),
             cpu_per_tick: cpu.map(|c| c / u32::try_from(ticks.max(1)).unwrap_or(u32::MAX)),
             link_gaps: std::mem::take(&mut self.link_gaps),
         };

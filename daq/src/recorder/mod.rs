@@ -213,6 +213,11 @@ impl Recorder {
             lateness_p99_us: us(stats.lateness_p99),
             lateness_p999_us: us(stats.lateness_p999),
             lateness_max_us: us(stats.lateness_max),
+            spin_us_per_tick: us(stats.spin_per_tick()),
+            spin_fraction: stats.spin_fraction(),
+            spin_now_us: us(stats.spin_now),
+            work_mean_us: us(stats.work_mean),
+            work_p99_us: us(stats.work_p99),
         };
         let channel = self.file()?.timing_channel;
         self.write_json(channel, now, &record)

@@ -219,10 +219,25 @@ pub struct TimingRecord {
     pub lateness_p999_us: f64,
     /// Largest lateness, µs.
     pub lateness_max_us: f64,
+    /// Mean time spun before a deadline per tick, µs (0 in files from before the adaptive spin).
+    #[serde(default)]
+    pub spin_us_per_tick: f64,
+    /// Time spun over the ticks' time: the share of a core the waiting costs.
+    #[serde(default)]
+    pub spin_fraction: f64,
+    /// The spin used now (learned, fixed or 0), µs.
+    #[serde(default)]
+    pub spin_now_us: f64,
+    /// Mean work of a tick (commands, polls, hand-off), µs.
+    #[serde(default)]
+    pub work_mean_us: f64,
+    /// 99th percentile of a tick's work, µs.
+    #[serde(default)]
+    pub work_p99_us: f64,
 }
 
 /// JSON Schema of [`TimingRecord`].
-pub const TIMING_JSON_SCHEMA: &str = r#"{"title":"rig.Timing","description":"Tick timing statistics so far; lateness behind the absolute deadline","type":"object","properties":{"tick":{"type":"integer"},"host_time_ns":{"type":"integer"},"period_us":{"type":"number"},"ticks":{"type":"integer"},"overruns":{"type":"integer"},"missed":{"type":"integer"},"gaps":{"type":"integer"},"lateness_p50_us":{"type":"number"},"lateness_p99_us":{"type":"number"},"lateness_p999_us":{"type":"number"},"lateness_max_us":{"type":"number"}},"required":["tick","host_time_ns","period_us","ticks","overruns","missed","gaps","lateness_p50_us","lateness_p99_us","lateness_p999_us","lateness_max_us"]}"#;
+pub const TIMING_JSON_SCHEMA: &str = r#"{"title":"rig.Timing","description":"Tick timing statistics so far; lateness behind the absolute deadline","type":"object","properties":{"tick":{"type":"integer"},"host_time_ns":{"type":"integer"},"period_us":{"type":"number"},"ticks":{"type":"integer"},"overruns":{"type":"integer"},"missed":{"type":"integer"},"gaps":{"type":"integer"},"lateness_p50_us":{"type":"number"},"lateness_p99_us":{"type":"number"},"lateness_p999_us":{"type":"number"},"lateness_max_us":{"type":"number"},"spin_us_per_tick":{"type":"number"},"spin_fraction":{"type":"number"},"spin_now_us":{"type":"number"},"work_mean_us":{"type":"number"},"work_p99_us":{"type":"number"}},"required":["tick","host_time_ns","period_us","ticks","overruns","missed","gaps","lateness_p50_us","lateness_p99_us","lateness_p999_us","lateness_max_us"]}"#;
 
 /// A `/daq/gaps` message: ticks that did not happen.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
