@@ -74,8 +74,10 @@ struct TokioSleeper(tokio::runtime::Runtime);
 impl Sleeper for TokioSleeper {
     fn sleep_until(&mut self, clock: &Clock, t: Duration) {
         if let Some(at) = clock.to_instant(t) {
+            // The timer is made inside the runtime, which owns the timer wheel.
+            let at = tokio::time::Instant::from_std(at);
             self.0
-                .block_on(tokio::time::sleep_until(tokio::time::Instant::from_std(at)));
+                .block_on(async { tokio::time::sleep_until(at).await });
         }
     }
 }
