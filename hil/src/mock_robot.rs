@@ -16,6 +16,15 @@
 //! the robot advances exactly, in one piece, to the time the module asks about. With a lag
 //! shorter than that spread it falls back to each wheel's latest drive (documented, not hidden:
 //! [`MockRobot::stale_steps`] counts those steps).
+//!
+//! **Why each wheel reads its current from a history.** The tick polls the modules one after
+//! the other, and the first one's poll advances the robot to the tick's time; the other
+//! modules' samples from inside that tick are taken at earlier times. So the robot keeps each
+//! wheel's current at the end of every step, and a wheel reads it at its own time, linear
+//! between two steps (the robot is stepped once past that time where the drives allow). Read
+//! from the robot's latest step instead, a module's current came quantised to the tick. And a
+//! drive change inside a step is weighted by the part of the step it holds, rather than
+//! waiting for the next step (up to a step of extra lag, half of one on average).
 
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -89,6 +98,10 @@ struct History {
     last_sign: Scalar,
     /// Time of the last reversal, s.
     reversal_s: Option<Scalar>,
+    /// This wheel's current at the end of each robot step: (robot time s, A). The robot runs
+    /// ahead of a wheel whenever another module advanced it further, so a wheel reads its
+    /// current at its own time from here, not the robot's latest.
+    currents: VecDeque<(Scalar, Scalar)>,
 }
 
 impl Default for History {
@@ -99,6 +112,7 @@ impl Default for History {
             known_s: Scalar::INFINITY,
             last_sign: 0.0,
             reversal_s: None,
+            currents: VecDeque::new(),
         }
     }
 }
@@ -112,7 +126,73 @@ impl History {
             .find(|(from, _)| *from <= t_s)
             .map_or(Drive::Stopped, |(_, d)| *d)
     }
+
+    /// The drive over `[from_s, to_s)`: the duties (or speeds) there weighted by how long each
+    /// holds, so a drive change inside a robot step takes effect at its own time rather than
+    /// at the next step (which would add up to a step to the lag, half of one on average);
+    /// the drive at the middle when the kinds differ.
+    fn over(&self, from_s: Scalar, to_s: Scalar) -> Drive {
+        let mut parts: Vec<(Scalar, Drive)> = Vec::new();
+        let mut t = from_s;
+        let mut drive = self.at(from_s);
+        for &(at, d) in self
+            .drives
+            .iter()
+            .filter(|(at, _)| *at > from_s && *at < to_s)
+        {
+            parts.push((at - t, drive));
+            t = at;
+            drive = d;
+        }
+        parts.push((to_s - t, drive));
+        if parts.len() == 1 {
+            return drive;
+        }
+        let span = to_s - from_s;
+        let weighted = |f: fn(Drive) -> Option<Scalar>| -> Option<Scalar> {
+            parts
+                .iter()
+                .map(|&(dt, d)| f(d).map(|v| v * dt / span))
+                .sum::<Option<Scalar>>()
+        };
+        let duty = |d| match d {
+            Drive::Duty { duty } => Some(duty),
+            _ => None,
+        };
+        let speed = |d| match d {
+            Drive::Speed { wheel_rad_s } => Some(wheel_rad_s),
+            _ => None,
+        };
+        if let Some(duty) = weighted(duty) {
+            Drive::Duty { duty }
+        } else if let Some(wheel_rad_s) = weighted(speed) {
+            Drive::Speed { wheel_rad_s }
+        } else {
+            self.at(0.5 * (from_s + to_s))
+        }
+    }
+
+    /// The current at `t_s`, linear between the robot's steps; the last one known past them,
+    /// `None` before any step. Forgets steps before `t_s` but the one just before it, since a
+    /// wheel reads at increasing times.
+    fn current_at(&mut self, t_s: Scalar) -> Option<Scalar> {
+        while self.currents.len() > 2 && self.currents[1].0 <= t_s {
+            self.currents.pop_front();
+        }
+        let c = &self.currents;
+        match (c.front(), c.get(1)) {
+            (Some(&(t0, i0)), Some(&(t1, i1))) if t_s > t0 && t_s < t1 => {
+                Some(i0 + (i1 - i0) * (t_s - t0) / (t1 - t0))
+            }
+            (Some(&(t0, i0)), _) if t_s <= t0 => Some(i0),
+            _ => c.back().map(|&(_, i)| i),
+        }
+    }
 }
+
+/// Robot steps kept per wheel at most (10 s at 1 ms): a wheel whose module never reads would
+/// otherwise keep every step.
+const MAX_CURRENTS: usize = 10_000;
 
 #[derive(Debug)]
 struct Shared {
@@ -129,14 +209,18 @@ struct Shared {
 }
 
 impl Shared {
-    fn advance_to(&mut self, t_s: Scalar) -> Result<()> {
-        let step = self.robot.step_s();
-        let horizon = self
-            .wheels
+    /// The robot time up to which every wheel's delayed drive is known, s.
+    fn horizon_s(&self) -> Scalar {
+        self.wheels
             .iter()
             .map(|w| w.known_s)
             .fold(Scalar::INFINITY, Scalar::min)
-            + self.options.lag_s;
+            + self.options.lag_s
+    }
+
+    fn advance_to(&mut self, t_s: Scalar) -> Result<()> {
+        let step = self.robot.step_s();
+        let horizon = self.horizon_s();
         while self.robot.time_s() + step <= t_s + 1e-12 {
             let now = self.robot.time_s();
             let delayed = now - self.options.lag_s;
@@ -146,7 +230,7 @@ impl Shared {
                 let drive = if stale {
                     w.drives.back().map_or(Drive::Stopped, |d| d.1)
                 } else {
-                    w.at(delayed)
+                    w.over(delayed, delayed + step)
                 };
                 self.drives[i] = match drive {
                     Drive::Stopped => WheelDrive::Off,
@@ -170,6 +254,13 @@ impl Shared {
                     _ => 0.0,
                 };
                 self.current_a[i] = o.current_a + spike;
+            }
+            let end_s = self.robot.time_s();
+            for (w, &i) in self.wheels.iter_mut().zip(&self.current_a) {
+                if w.currents.len() >= MAX_CURRENTS {
+                    w.currents.pop_front();
+                }
+                w.currents.push_back((end_s, i));
             }
             // Forget drives no step can need again.
             for w in &mut self.wheels {
@@ -293,12 +384,18 @@ impl Plant for MockWheel {
             self.t_s += dt_s;
         }
         s.wheels[i].known_s = self.t_s;
-        if let Err(e) = s.advance_to(self.t_s) {
+        // One step past this wheel's time where every drive for it is known, so the current
+        // at `t_s` is interpolated between two steps rather than held from the one before
+        // (which would read up to a step late).
+        let step = s.robot.step_s();
+        let past = (self.t_s + step).min(s.horizon_s());
+        if let Err(e) = s.advance_to(past.max(self.t_s)) {
             // A diverged mock is a broken test set-up, not an input: say so once and hold.
             tracing_once(&e);
         }
         self.speed_rad_s = s.robot.wheel_speeds_rad_s()[i];
-        s.current_a[i]
+        let t_s = self.t_s;
+        s.wheels[i].current_at(t_s).unwrap_or(s.current_a[i])
     }
 
     fn wheel_rad_s(&self) -> f64 {

@@ -2,17 +2,22 @@
 //! with the model's own dynamics plus a lag, module clocks drifting 200 ppm, ACS712 noise and
 //! 1 % frame loss; and what a robot whose dynamics differ from the model does to the lag.
 //!
-//! What these runs show about the chain (not the analysis): the lag it presents comes in whole
-//! ticks. 7.5 ms and 10 ms injected both read 11.0 ms, 12.5 ms and 15 ms both 16.4 ms (seed 1;
-//! per-wheel lags jump by whole ticks). The mock module refreshes its sensor's analog input
-//! (the ACS712 output the ADS1115 converts) only when it steps its plant: at its own 5 ms
-//! samples and whenever the link hands it a frame or advances it, all paced by the tick. The
-//! converter's 860 conversions a second in between read a held value, so a current edge
-//! anywhere inside a tick shows at the next refresh, and its position inside the tick is gone
-//! before any analysis sees it (an inference from the code and these figures, not yet proven
-//! by the fix). The fix belongs in the mock
-//! module (refresh the analog input at the converter's own rate, 860 SPS); until then a 7.5 ms
-//! lag is recovered within half a tick plus 0.5 ms, and whole-tick lag steps within 0.75 ms.
+//! What the chain adds to the injected lag: the COMMAND frame's time on the 115 200 baud wire
+//! (the module acts on a command when its last byte is in), computed here from the frame's
+//! encoded length, not fitted. The analysis finds motor + wire delay; the tests compare it with
+//! the injected lag plus that wire time.
+//!
+//! Found by measuring (seed 1, 7.5 ms injected, 8.715 ms expected): before, the lag came
+//! back 10.757 ms (wheels 10.30 and 11.31 ms). Every module's plant is a handle on one shared
+//! robot, and the tick polls the modules one after the other; the first module's poll advanced
+//! the robot to the tick's time, so the second module's samples from inside that tick read the
+//! current of the tick's end, not of their own times. Each wheel now reads its current at its
+//! own time from the robot's per-step history (9.35 ms), and a drive change inside one of the
+//! robot's 1 ms steps takes effect at its own time, not at the next step (8.875 ms).
+//!
+//! Left open: each wheel's own lag scatters more (8.26 and 9.84 ms). The diff2 model's
+//! currents step within 0.1 ms (L/R) and 5 ms samples cannot place such an edge inside a tick;
+//! the mean of the wheels' correlations cancels much of that.
 
 use std::path::Path;
 
@@ -67,10 +72,9 @@ fn chain(config: &RigConfig, robot: MockRobotOptions, dir: &Path) -> (RunInput, 
     (input, analysis)
 }
 
-/// Through the chain the lag is seen in whole ticks (see the module docs of the test): two
-/// lags a whole tick apart differ by that tick in the analysis, within 0.75 ms (0.48 and 0.05 ms
-/// on these seeds); and the module
-/// clocks' 200 ppm drift is found within 20 ppm through the noise and the frame loss.
+/// Two lags a whole tick apart, both half a tick off the grid, differ by that tick in the
+/// analysis within 0.75 ms; and the module clocks' 200 ppm drift is found within 20 ppm
+/// through the noise and the frame loss.
 #[test]
 fn a_lag_step_of_one_tick_and_200_ppm_drift_are_recovered_through_noise_and_frame_loss() {
     let dir = tempfile::tempdir().unwrap();
@@ -98,32 +102,57 @@ fn a_lag_step_of_one_tick_and_200_ppm_drift_are_recovered_through_noise_and_fram
     }
 }
 
-/// The honest bound today: a lag between two ticks is seen at one of them. 7.5 ms and
-/// 10 ms injected read the same, so a 7.5 ms lag is recovered only within half a tick
-/// (2.5 ms) plus 0.5 ms once the chain's own delay (from a whole-tick run) is taken off.
+/// The COMMAND frame's time on the mock module's wire, s: what the chain adds to the robot's
+/// lag.
+fn command_wire_s() -> f64 {
+    use rig_drivers::link::{encode, Command, Message, Mode, MAX_WIRE};
+    let mut buf = [0u8; MAX_WIRE];
+    let command = Message::Command(Command {
+        tick: 1000,
+        mode: Mode::Duty,
+        value: 4000,
+    });
+    let n = encode(&command, 1, &mut buf).unwrap();
+    rig_drivers::mock::module::ModuleConfig::default()
+        .wire_time(n)
+        .as_secs_f64()
+}
+
+/// Issue 9's bound: a 7.5 ms lag and 200 ppm drift through ACS712 noise and 1 % frame loss
+/// come back within 0.5 ms (injected lag plus the command's wire time) and 20 ppm, on two
+/// seeds. The wheels' own lags are printed, not bounded (see the module docs).
 #[test]
-fn a_lag_between_two_ticks_is_seen_at_a_tick() {
+fn a_lag_of_7_5_ms_is_recovered_within_half_a_millisecond() {
     let dir = tempfile::tempdir().unwrap();
-    let config = rig(200.0, 0.01, 1);
-    let (_, whole) = chain(&config, exact_robot(0.0100), &dir.path().join("a"));
-    let (_, half) = chain(&config, exact_robot(0.0075), &dir.path().join("b"));
-    let chain_s = whole.lag_s - 0.0100;
-    let recovered = half.lag_s - chain_s;
-    eprintln!(
-        "chain {:.3} ms; 7.5 ms injected, {:.3} ms recovered",
-        chain_s * 1e3,
-        recovered * 1e3
-    );
-    assert!(
-        (recovered - 0.0075).abs() < 0.003,
-        "{:.3} ms",
-        recovered * 1e3
-    );
+    let wire_s = command_wire_s();
+    for seed in [1, 2] {
+        let (input, run) = chain(
+            &rig(200.0, 0.01, seed),
+            exact_robot(0.0075),
+            &dir.path().join(format!("{seed}")),
+        );
+        for (module, drift) in &input.drift_ppm {
+            assert!((drift - 200.0).abs() < 20.0, "{module}: {drift} ppm");
+        }
+        let expected_s = 0.0075 + wire_s;
+        eprintln!(
+            "seed {seed}: 7.5 ms + {:.3} ms wire expected, {:.3} ms found (wheels {:?})",
+            wire_s * 1e3,
+            run.lag_s * 1e3,
+            run.wheels.iter().map(|w| w.lag_s * 1e3).collect::<Vec<_>>()
+        );
+        assert!(
+            (run.lag_s - expected_s).abs() < 5e-4,
+            "seed {seed}: {:.3} ms found, {:.3} ms expected",
+            run.lag_s * 1e3,
+            expected_s * 1e3
+        );
+    }
 }
 
 /// A robot whose friction is 20 % and inertia 15 % off the model's (the default mock robot)
 /// moves the correlation peak: its currents rise and fall on another time constant. The bias
-/// against the exact robot at the same injected lag, printed, stays under 3.5 ms.
+/// against the exact robot at the same injected lag, printed (+0.14 ms), stays under 0.5 ms.
 #[test]
 fn dynamics_that_differ_from_the_model_bias_the_lag_within_a_bound() {
     let dir = tempfile::tempdir().unwrap();
@@ -148,7 +177,7 @@ fn dynamics_that_differ_from_the_model_bias_the_lag_within_a_bound() {
             off.lag_s * 1e3,
             bias * 1e3
         );
-        assert!(bias.abs() < 0.0035, "bias {:.3} ms", bias * 1e3);
+        assert!(bias.abs() < 0.0005, "bias {:.3} ms", bias * 1e3);
     }
 }
 
