@@ -633,16 +633,34 @@ fn csv_errors_name_line_and_column() {
     assert!(err("time_s,left\n0,1\n").starts_with("run.csv:1: no wheel column"));
     assert_eq!(
         err("x,time_s,wheel1\n0,0.01,1\n0,0.01,2\n"),
-        "run.csv:3:2: time goes from 0.01 s to 0.01 s; it must increase"
+        "run.csv:3:2: time goes from 0.01 s to 0.01 s in column time_s; it must increase"
     );
     assert_eq!(
         err("time_s,wheel1,wheel2\n0,1,2\n0.005,1\n"),
-        "run.csv:3: row has 2 cells, the header has 3"
+        "run.csv:3:3: row has 2 cells, the header has 3: column 3 (wheel2) is missing"
+    );
+    assert_eq!(
+        err("time_s,wheel1\n0,1\n0.005,1,7\n"),
+        "run.csv:3:3: row has 3 cells, the header has 2: column 3 (`7`) has no header"
     );
     assert_eq!(
         err("time_s,wheel1,wheel1_ma\n0,1,2\n"),
         "run.csv:1:3: column wheel1_ma repeats wheel1 of column 2"
     );
+}
+
+#[test]
+fn a_csv_file_that_is_not_utf8_names_line_and_column() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("latin1.csv");
+    std::fs::write(&path, b"time_s,wheel1\n0,1\n0.005,2\xb5\n").unwrap();
+    // A Latin-1 "µ" after the 2 of wheel1 on line 3.
+    let text = rig_hil::analysis::csv::read_csv(&path)
+        .unwrap_err()
+        .to_string();
+    let at = format!("{}:3:2: ", path.display());
+    assert!(text.starts_with(&at), "{text}");
+    assert!(text.ends_with(" (column wheel1)"), "{text}");
 }
 
 /// Shortest round-trip formatting: the CSV holds exactly the in-memory values.

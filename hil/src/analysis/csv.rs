@@ -22,11 +22,13 @@ use super::{AnalysisError, Result, Trace};
 
 /// Read a CSV file of current traces; errors name the file, line and column.
 pub fn read_csv(path: &Path) -> Result<Vec<(String, Trace)>> {
-    let text = std::fs::read_to_string(path).map_err(|source| AnalysisError::Io {
+    // Bytes, not a string: a cell that is not UTF-8 is then the parser's error, which knows
+    // its line and column, rather than an I/O error that knows neither.
+    let bytes = std::fs::read(path).map_err(|source| AnalysisError::Io {
         path: path.to_owned(),
         source,
     })?;
-    read_csv_str(&text, &path.display().to_string())
+    parse(&bytes, &path.display().to_string())
 }
 
 /// A wheel column: its name, position and unit.
@@ -41,30 +43,51 @@ struct WheelColumn {
 /// Parse CSV text of current traces; `origin` names it in errors. Traces come in column order,
 /// named `wheel<N>`.
 pub fn read_csv_str(text: &str, origin: &str) -> Result<Vec<(String, Trace)>> {
+    parse(text.as_bytes(), origin)
+}
+
+fn parse(text: &[u8], origin: &str) -> Result<Vec<(String, Trace)>> {
     let mut reader = ::csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
         .trim(::csv::Trim::All)
-        .from_reader(text.as_bytes());
+        .from_reader(text);
     let mut records = reader.records();
-    let syntax = |err: ::csv::Error| AnalysisError::CsvSyntax {
-        origin: origin.to_owned(),
-        line: err.position().map_or(0, |p| p.line()),
-        message: err.to_string(),
+    // The header row's own errors know no header names yet.
+    let syntax = |err: ::csv::Error, headers: &[String]| {
+        let column = match err.kind() {
+            ::csv::ErrorKind::Utf8 { err, .. } => err.field() + 1,
+            _ => 0,
+        };
+        AnalysisError::CsvSyntax {
+            origin: origin.to_owned(),
+            line: err.position().map_or(0, |p| p.line()),
+            column,
+            header: column.checked_sub(1).and_then(|i| headers.get(i)).cloned(),
+            message: err.to_string(),
+        }
     };
     let headers: Vec<String> = match records.next() {
-        Some(row) => row.map_err(syntax)?.iter().map(str::to_owned).collect(),
+        Some(row) => row
+            .map_err(|e| syntax(e, &[]))?
+            .iter()
+            .map(str::to_owned)
+            .collect(),
         None => Vec::new(),
     };
     let (time_index, time_per_s, mut wheels) = columns(&headers, origin)?;
     let mut previous_s: Option<f64> = None;
     for row in records {
-        let row = row.map_err(syntax)?;
+        let row = row.map_err(|e| syntax(e, &headers))?;
         let line = row.position().map_or(0, |p| p.line());
         if row.len() != headers.len() {
+            let column = row.len().min(headers.len());
             return Err(AnalysisError::CsvRowLength {
                 origin: origin.to_owned(),
                 line,
+                column: column + 1,
+                header: headers.get(column).cloned(),
+                cell: row.get(column).map(str::to_owned),
                 found: row.len(),
                 expected: headers.len(),
             });
@@ -88,6 +111,7 @@ pub fn read_csv_str(text: &str, origin: &str) -> Result<Vec<(String, Trace)>> {
                 origin: origin.to_owned(),
                 line,
                 column: time_index + 1,
+                header: headers[time_index].clone(),
                 previous_s,
                 time_s,
             });

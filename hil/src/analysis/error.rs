@@ -157,22 +157,35 @@ pub enum AnalysisError {
     #[error(transparent)]
     Energy(#[from] EnergyError),
     /// A CSV file is not valid CSV.
-    #[error("{origin}:{line}: {message}")]
+    #[error("{origin}:{line}:{column}: {message}{}", column_name(header))]
     CsvSyntax {
         /// File name or other origin.
         origin: String,
         /// 1-based line.
         line: u64,
+        /// 1-based column where the parser knows it (a cell that is not UTF-8), else 0.
+        column: usize,
+        /// That column's header, where there is one.
+        header: Option<String>,
         /// The parser's message.
         message: String,
     },
     /// A CSV row has a different number of cells than the header.
-    #[error("{origin}:{line}: row has {found} cells, the header has {expected}")]
+    #[error(
+        "{origin}:{line}:{column}: row has {found} cells, the header has {expected}: {}",
+        row_length_detail(*found, *expected, header, cell)
+    )]
     CsvRowLength {
         /// File name or other origin.
         origin: String,
         /// 1-based line.
         line: u64,
+        /// 1-based column of the first missing cell (short row) or the first extra one (long).
+        column: usize,
+        /// The header of the first missing cell (a short row).
+        header: Option<String>,
+        /// The text of the first extra cell (a long row).
+        cell: Option<String>,
         /// Cells in the row.
         found: usize,
         /// Cells in the header.
@@ -224,7 +237,8 @@ pub enum AnalysisError {
     },
     /// CSV time does not increase.
     #[error(
-        "{origin}:{line}:{column}: time goes from {previous_s} s to {time_s} s; it must increase"
+        "{origin}:{line}:{column}: time goes from {previous_s} s to {time_s} s in column \
+         {header}; it must increase"
     )]
     CsvTimeNotIncreasing {
         /// File name or other origin.
@@ -233,6 +247,8 @@ pub enum AnalysisError {
         line: u64,
         /// 1-based column of the time.
         column: usize,
+        /// The time column's header.
+        header: String,
         /// Time on the row before, s.
         previous_s: f64,
         /// Time on this row, s.
@@ -280,4 +296,33 @@ pub enum AnalysisError {
         /// The backend's message.
         message: String,
     },
+}
+
+/// ` (column NAME)` when a column's header is known.
+fn column_name(header: &Option<String>) -> String {
+    header
+        .as_ref()
+        .map_or_else(String::new, |h| format!(" (column {h})"))
+}
+
+/// What a row of the wrong length lacks or has too many of.
+fn row_length_detail(
+    found: usize,
+    expected: usize,
+    header: &Option<String>,
+    cell: &Option<String>,
+) -> String {
+    if found < expected {
+        format!(
+            "column {} ({}) is missing",
+            found + 1,
+            header.as_deref().unwrap_or("?")
+        )
+    } else {
+        format!(
+            "column {} (`{}`) has no header",
+            expected + 1,
+            cell.as_deref().unwrap_or("")
+        )
+    }
 }
