@@ -55,10 +55,17 @@ pub enum HilError {
         message: String,
     },
     /// A parameter parsed but is out of its physical range.
-    #[error("{path}: {field} = {value} is out of range: {reason}")]
+    #[error(
+        "{path}{}: {field} = {} is out of range: {reason}",
+        line_suffix(*line),
+        short_number(*value)
+    )]
     ParamOutOfRange {
         /// The file (or `builtin:<name>`).
         path: PathBuf,
+        /// 1-based line of the parameter in the file; 0 when it is not written there (a
+        /// default) or not found.
+        line: usize,
         /// Dotted name of the parameter, e.g. `motor.resistance_ohm`.
         field: String,
         /// Its value.
@@ -188,4 +195,22 @@ pub enum HilError {
         /// Why (the sensitivity found).
         why: String,
     },
+}
+
+/// `:LINE` for a known line, nothing for 0.
+fn line_suffix(line: usize) -> String {
+    if line == 0 {
+        String::new()
+    } else {
+        format!(":{line}")
+    }
+}
+
+/// A number as a person writes it: 1e300 rather than its 301 digits.
+fn short_number(value: f64) -> String {
+    if value != 0.0 && !(1e-4..1e6).contains(&value.abs()) {
+        format!("{value:e}")
+    } else {
+        format!("{value}")
+    }
 }

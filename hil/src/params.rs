@@ -275,7 +275,22 @@ impl Params {
                 message: err.message().trim().to_owned(),
             }
         })?;
-        params.validate(origin)?;
+        params.validate(origin).map_err(|e| match e {
+            HilError::ParamOutOfRange {
+                path,
+                field,
+                value,
+                reason,
+                ..
+            } => HilError::ParamOutOfRange {
+                line: field_line(text, &field),
+                path,
+                field,
+                value,
+                reason,
+            },
+            other => other,
+        })?;
         Ok(params)
     }
 
@@ -321,6 +336,7 @@ impl Params {
             } else {
                 Err(HilError::ParamOutOfRange {
                     path: origin.to_owned(),
+                    line: 0,
                     field: field.to_owned(),
                     value,
                     reason,
@@ -328,16 +344,19 @@ impl Params {
             }
         };
         let pos = "must be finite and > 0";
+        // Bounds of a wheeled robot a bench rig drives, so a slip of the exponent (1e300 for
+        // 1e3) is refused here rather than simulated into nonsense.
+        let mass = "must be within (0, 1000] kg";
+        let payload = "must be within [0, 1000] kg";
+        let inertia = "must be within (0, 1000] kg·m²";
         let nonneg = "must be finite and >= 0";
         let any = "must be finite";
         let b = &self.body;
         check("body.mass_kg", b.mass_kg, b.mass_kg > 0.0, pos)?;
-        check(
-            "body.yaw_inertia_kg_m2",
-            b.yaw_inertia_kg_m2,
-            b.yaw_inertia_kg_m2 > 0.0,
-            pos,
-        )?;
+        check("body.mass_kg", b.mass_kg, b.mass_kg <= 1000.0, mass)?;
+        let bi = b.yaw_inertia_kg_m2;
+        check("body.yaw_inertia_kg_m2", bi, bi > 0.0, pos)?;
+        check("body.yaw_inertia_kg_m2", bi, bi <= 1000.0, inertia)?;
         check("body.com_x_m", b.com_x_m, true, any)?;
         check("body.com_y_m", b.com_y_m, true, any)?;
         let f = b.caster_load_fraction;
@@ -349,6 +368,7 @@ impl Params {
         )?;
         let p = &self.payload;
         check("payload.mass_kg", p.mass_kg, p.mass_kg >= 0.0, nonneg)?;
+        check("payload.mass_kg", p.mass_kg, p.mass_kg <= 1000.0, payload)?;
         let pi = p.yaw_inertia_kg_m2;
         check("payload.yaw_inertia_kg_m2", pi, pi >= 0.0, nonneg)?;
         check("payload.x_m", p.x_m, true, any)?;
@@ -389,6 +409,12 @@ impl Params {
         let w = &self.wheel;
         check("wheel.radius_m", w.radius_m, w.radius_m > 0.0, pos)?;
         check(
+            "wheel.radius_m",
+            w.radius_m,
+            w.radius_m <= 1.0,
+            "must be within (0, 1] m",
+        )?;
+        check(
             "wheel.inertia_kg_m2",
             w.inertia_kg_m2,
             w.inertia_kg_m2 >= 0.0,
@@ -397,6 +423,7 @@ impl Params {
         if self.wheels.len() < 2 {
             return Err(HilError::ParamOutOfRange {
                 path: origin.to_owned(),
+                line: 0,
                 field: "wheels (count)".to_owned(),
                 value: self.wheels.len() as f64,
                 reason: "needs at least 2 wheels",
@@ -510,6 +537,44 @@ impl Params {
     pub fn steps_per_tick(&self) -> usize {
         (self.simulation.tick_s / self.simulation.step_s).round() as usize
     }
+}
+
+/// The 1-based line where `field` (`table.key` or `table[i].key`, as validation names it) is
+/// written in TOML `text`; 0 when it is not there. A plain scan for `[table]` (or the i-th
+/// `[[table]]`) and then `key =`, which covers the parameter files' layout.
+fn field_line(text: &str, field: &str) -> usize {
+    let Some((table, key)) = field.rsplit_once('.') else {
+        return 0;
+    };
+    let (table, index) = match table.split_once('[') {
+        Some((t, rest)) => (t, rest.trim_end_matches(']').parse::<usize>().ok()),
+        None => (table, None),
+    };
+    let header = match index {
+        Some(_) => format!("[[{table}]]"),
+        None => format!("[{table}]"),
+    };
+    let mut seen = 0;
+    let mut inside = false;
+    for (n, raw) in text.lines().enumerate() {
+        let line = raw.trim();
+        if line.starts_with('[') {
+            let name = line.split('#').next().unwrap_or("").trim();
+            inside = name == header && index.is_none_or(|i| i == seen);
+            if name == header {
+                seen += 1;
+            }
+            continue;
+        }
+        if inside {
+            if let Some((k, _)) = line.split_once('=') {
+                if k.trim() == key {
+                    return n + 1;
+                }
+            }
+        }
+    }
+    0
 }
 
 /// 1-based line and column (in characters) of a byte offset.

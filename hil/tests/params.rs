@@ -125,6 +125,43 @@ fn negative_resistance_is_out_of_range() {
     );
 }
 
+/// A slip of the exponent is refused, naming the file, the line and the bound.
+#[test]
+fn an_absurd_mass_is_refused_with_its_line() {
+    let text =
+        Params::builtin_toml("diff2")
+            .unwrap()
+            .replacen("mass_kg = 3.3", "mass_kg = 1e300", 1);
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("mass_kg = 1e300"))
+        .unwrap()
+        + 1;
+    let err = Params::from_toml_str(&text, Path::new("d.toml")).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        format!("d.toml:{line}: body.mass_kg = 1e300 is out of range: must be within (0, 1000] kg")
+    );
+    // The second [[wheels]] table's key is found there, not in the first.
+    let text = Params::builtin_toml("diff2").unwrap();
+    let second = text.match_indices("[[wheels]]").nth(1).unwrap().0;
+    let (head, tail) = text.split_at(second);
+    let tail = tail.replacen("x_m = 0.0", "x_m = nan", 1);
+    let text = format!("{head}{tail}");
+    let line = head.lines().count()
+        + tail
+            .lines()
+            .position(|l| l.starts_with("x_m = nan"))
+            .unwrap()
+        + 1;
+    let err = Params::from_toml_str(&text, Path::new("d.toml")).unwrap_err();
+    assert!(
+        err.to_string()
+            .starts_with(&format!("d.toml:{line}: wheels[1].x_m = NaN")),
+        "{err}"
+    );
+}
+
 #[test]
 fn unknown_name_is_an_error() {
     assert!(matches!(
