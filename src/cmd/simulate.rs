@@ -59,7 +59,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let many = configs.len() > 1;
     let mut summaries = Vec::with_capacity(configs.len());
     for config in &configs {
-        let params = Params::load(config)?;
+        let params = Params::load(config).map_err(|e| rig_toml_hint(e, config))?;
         let trajectory = Trajectory::load(&args.path, &params)?;
         let series = match Simulator::new(&params, &trajectory).and_then(|sim| sim.run()) {
             Ok(series) => series,
@@ -99,9 +99,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                     .and_then(|()| writer.flush())
                     .with_context(|| format!("cannot write {}", path.display()))?;
             }
+            // On stderr: stdout holds the table or the JSON.
+            eprintln!("rig simulate: wrote {}", path.display());
         }
         if let Some(plot) = &args.plot {
-            rig_hil::plot::plot_currents(&series, &per_configuration(plot, &params.name, many))?;
+            let path = per_configuration(plot, &params.name, many);
+            rig_hil::plot::plot_currents(&series, &path)?;
+            eprintln!("rig simulate: wrote {}", path.display());
         }
         summaries.push(Summary::from_series(&series)?);
     }
@@ -118,6 +122,27 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// A parameter file that does not parse but has a `[rig]` or `[[module]]` table is a rig.toml
+/// given where a model's parameters are wanted: say so, since the parser's "unknown field
+/// `command`" does not.
+fn rig_toml_hint(err: rig_hil::HilError, config: &str) -> anyhow::Error {
+    let rig_toml = matches!(err, rig_hil::HilError::ParamsSyntax { .. })
+        && std::fs::read_to_string(config).is_ok_and(|text| {
+            text.lines()
+                .any(|l| matches!(l.trim(), "[rig]" | "[[module]]" | "[[wheel]]"))
+        });
+    let err = anyhow::Error::new(err);
+    if rig_toml {
+        err.context(format!(
+            "{config} is a rig configuration (rig.toml); --config wants a model parameter file \
+             (as in hil/params/, e.g. diff2.toml) or a built-in name: {}",
+            BUILTIN_NAMES.join(", ")
+        ))
+    } else {
+        err
+    }
 }
 
 /// Write a simulated run as a rig recording: per wheel `/wheel/<n>/simulated` (A),
@@ -284,6 +309,25 @@ mod tests {
         )
         .unwrap();
         assert_eq!(back.name, "diff2");
+    }
+
+    #[test]
+    fn a_rig_toml_given_as_the_model_is_named_for_what_it_is() {
+        let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/mock-diff2.toml");
+        let a = parse(&["--config", config]).unwrap();
+        let err = format!("{:#}", run(a).unwrap_err());
+        assert!(
+            err.starts_with(&format!(
+                "{config} is a rig configuration (rig.toml); --config wants a model parameter file"
+            )),
+            "{err}"
+        );
+        assert!(err.contains("diff2, diff4"), "{err}");
+        // The parser's own words stay, with their line.
+        assert!(
+            err.contains("unknown field `rig`") || err.contains("unknown field"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -153,6 +153,12 @@ fn simulate_drives_a_timed_twist_file_to_where_it_says() {
         .arg("--out")
         .arg(&csv));
     let stdout = String::from_utf8_lossy(&out.stdout);
+    // Which file it wrote, on stderr (stdout is the table).
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains(&format!("rig simulate: wrote {}", csv.display())),
+        "{stderr}"
+    );
     // The path is named after the file; 13 s of path and 1 s to settle.
     assert!(stdout.starts_with("omni4 on twists: 14.00 s,"), "{stdout}");
     let [x, y, yaw_deg] = final_pose_in_table(&stdout);
