@@ -12,6 +12,8 @@ mod cli;
 mod export_cli;
 #[path = "e2e/hil_cli.rs"]
 mod hil_cli;
+#[path = "e2e/hil_lockstep.rs"]
+mod hil_lockstep;
 #[path = "../daq/tests/common/mod.rs"]
 mod python_probe;
 #[path = "e2e/real_time.rs"]

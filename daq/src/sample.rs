@@ -39,16 +39,21 @@ pub enum Quantity {
     Speed = 3,
     /// Bus (supply) voltage seen by the sensor (`/wheel/<n>/bus_voltage`).
     BusVoltage = 4,
+    /// The tick of the command a drive module reports it had applied when it took a current
+    /// sample (`/wheel/<n>/applied`; the `SAMPLE`'s `command_tick`), one per current sample,
+    /// with that sample's tick, device time and sequence number.
+    Applied = 5,
 }
 
 impl Quantity {
     /// Every quantity, in `repr` order.
-    pub const ALL: [Quantity; 5] = [
+    pub const ALL: [Quantity; 6] = [
         Quantity::Current,
         Quantity::Simulated,
         Quantity::Command,
         Quantity::Speed,
         Quantity::BusVoltage,
+        Quantity::Applied,
     ];
 
     /// The last element of the topic name.
@@ -59,6 +64,7 @@ impl Quantity {
             Quantity::Command => "command",
             Quantity::Speed => "speed",
             Quantity::BusVoltage => "bus_voltage",
+            Quantity::Applied => "applied",
         }
     }
 

@@ -100,8 +100,21 @@ fn a_module_stream_becomes_calibrated_samples_with_gaps_counted() {
     // Someone else's sample is not ours.
     module.send(8, &sample(99, 1, 0, 0)).unwrap();
 
-    let mut out: Vec<Sample> = Vec::new();
-    source.poll(&tick(42), &mut out).unwrap();
+    let mut all: Vec<Sample> = Vec::new();
+    source.poll(&tick(42), &mut all).unwrap();
+    // Each current comes with the tick of the command the module had applied (0 here), with
+    // the same tick and sequence number.
+    let (out, applied): (Vec<Sample>, Vec<Sample>) = all
+        .iter()
+        .partition(|s| s.topic.quantity == Quantity::Current);
+    assert_eq!(applied.len(), out.len());
+    for (a, c) in applied.iter().zip(&out) {
+        assert_eq!(a.topic, Topic::new(3, Quantity::Applied));
+        assert_eq!(
+            (a.tick, a.sequence, a.value, a.raw),
+            (c.tick, c.sequence, 0.0, 0)
+        );
+    }
     let got: Vec<(Option<u64>, i32, f64)> =
         out.iter().map(|s| (s.sequence, s.raw, s.value)).collect();
     // 20000 is 2.5 V: the ACS712's zero, 0 A.
@@ -176,6 +189,7 @@ fn module_codes_go_through_the_wheels_own_acs712_part_and_supply() {
     module.send(7, &sample(2, 19_600, 0, 0)).unwrap();
     let mut out: Vec<Sample> = Vec::new();
     source.poll(&tick(1), &mut out).unwrap();
+    out.retain(|s| s.topic.quantity == Quantity::Current);
     assert_eq!(out.len(), 2);
     assert!((out[0].value - 1.5).abs() < 1e-9, "{}", out[0].value);
     assert!(out[1].value.abs() < 1e-9, "{}", out[1].value);
@@ -345,4 +359,102 @@ fn a_dynamixel_gets_velocity_from_duty_and_reports_present_current() {
     let err = source.poll(&tick(401), &mut out).unwrap_err();
     assert!(matches!(err, SourceError::Link { .. }), "{err}");
     assert!(source.health().unwrap().timeouts >= 1);
+}
+
+/// A link whose frames arrive at given host times, as a serial port's reader thread stamps them.
+struct Stamped {
+    frames: std::collections::VecDeque<(Duration, rig_drivers::link::Frame)>,
+    last: Option<Duration>,
+}
+
+impl Link for Stamped {
+    fn send(&mut self, module: u8, message: &Message) -> rig_drivers::link::Result<()> {
+        // The IDENTIFY of `open` is answered at once.
+        if *message == Message::Identify {
+            self.frames.push_front((
+                Duration::ZERO,
+                rig_drivers::link::Frame {
+                    module,
+                    message: Message::Identity(identity()),
+                },
+            ));
+        }
+        Ok(())
+    }
+
+    fn recv(
+        &mut self,
+        _timeout: Duration,
+    ) -> rig_drivers::link::Result<Option<rig_drivers::link::Frame>> {
+        Ok(self.frames.pop_front().map(|(at, f)| {
+            self.last = Some(at);
+            f
+        }))
+    }
+
+    fn counters(&self) -> rig_drivers::link::Counters {
+        rig_drivers::link::Counters::default()
+    }
+
+    fn arrived_at(&self) -> Option<Duration> {
+        self.last
+    }
+}
+
+#[test]
+fn a_late_tick_gives_each_module_sample_the_tick_due_at_or_after_its_arrival() {
+    // Samples arrive 2.7 ms into every 5 ms tick. Tick k is due at 5 (k + 1) ms (`tick`).
+    let clock = Clock::virtual_clock();
+    let link = Stamped {
+        frames: Default::default(),
+        last: None,
+    };
+    let channels = vec![ModuleChannel {
+        wheel: 1,
+        channel: 0,
+        calibration: Calibration::IDENTITY,
+        acs712: Acs712::new(Variant::A05B, 5.0),
+    }];
+    let mut source = ModuleSource::open("m7", 7, link, clock, channels)
+        .unwrap()
+        .with_period(Duration::from_millis(5));
+    let arrive = |seq: u16| Duration::from_micros(5000 * (u64::from(seq) + 1) + 2700);
+    let mut out = Vec::new();
+    // Tick 763 polls on time (sample 762, which arrived during tick 762); tick 764 wakes 3 ms
+    // late and finds samples 763 and 764, the latter arrived after tick 764 was due; tick 765
+    // finds nothing new. Each sample still gets the tick after the one it arrived in.
+    for (poll, seqs) in [(763u64, vec![762u16]), (764, vec![763, 764]), (765, vec![])] {
+        for &seq in &seqs {
+            let mut s = match sample(seq, 20_000, 0, 0) {
+                Message::Sample(s) => s,
+                _ => unreachable!(),
+            };
+            s.command_tick = u32::from(seq);
+            source.link_mut().frames.push_back((
+                arrive(seq),
+                rig_drivers::link::Frame {
+                    module: 7,
+                    message: Message::Sample(s),
+                },
+            ));
+        }
+        source.poll(&tick(poll), &mut out).unwrap();
+    }
+    let currents: Vec<(u64, Option<u64>)> = out
+        .iter()
+        .filter(|s| s.topic.quantity == Quantity::Current)
+        .map(|s| (s.tick, s.sequence))
+        .collect();
+    // Once tick 764 had samples 763 and 764 and tick 765 none.
+    assert_eq!(
+        currents,
+        vec![(763, Some(762)), (764, Some(763)), (765, Some(764))]
+    );
+    // The applied command ticks ride along: the command of the tick before each sample's.
+    let applied: Vec<(u64, f64)> = out
+        .iter()
+        .filter(|s| s.topic.quantity == Quantity::Applied)
+        .map(|s| (s.tick, s.value))
+        .collect();
+    assert_eq!(applied, vec![(763, 762.0), (764, 763.0), (765, 764.0)]);
 }

@@ -199,3 +199,80 @@ fn unanswered_time_syncs_are_counted_as_timeouts() {
     assert_eq!(source.health().unwrap().timeouts, 4);
     assert_eq!(source.clock_estimate(), None);
 }
+
+/// A commander that stalls the loop (moves the virtual clock on) at one tick, as a host that
+/// stops the tick thread for a while, so the scheduler skips ticks after it.
+struct StallAt {
+    tick: u64,
+    clock: Clock,
+    stall: Duration,
+}
+
+impl rig_daq::command::Commander for StallAt {
+    fn command(
+        &mut self,
+        tick: &rig_daq::command::TickContext,
+        out: &mut [rig_daq::command::WheelCommand],
+        _extra: &mut Vec<rig_daq::sample::Sample>,
+    ) {
+        out.fill(rig_daq::command::WheelCommand::Duty(0.5));
+        if tick.index == self.tick {
+            self.clock.advance(self.stall);
+        }
+    }
+}
+
+#[test]
+fn the_closing_statistics_never_repeat_a_tick_the_statistics_had() {
+    // Statistics go out at tick 199 (one a second); the loop then stalls 20 ms, the scheduler
+    // hands out tick 203 (200…202 missed), which is past the 202-tick run: the run stops
+    // without running it. The closing statistics include that wait, so they carry tick 203;
+    // they once carried 199 again, the tick of the statistics just written.
+    let config = RigConfig::parse(CONFIG, Path::new("rig.toml")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let clock = Clock::virtual_clock();
+    let rig = daemon::open_rig(&config, clock.clone()).unwrap();
+    let mut commander = StallAt {
+        tick: 199,
+        clock: clock.clone(),
+        stall: Duration::from_millis(20),
+    };
+    let summary = daemon::record_with(
+        &config,
+        rig,
+        RecordOptions {
+            duration: Some(Duration::from_millis(1010)),
+            out_dir: Some(dir.path().to_path_buf()),
+            file_name: Some("run.mcap".into()),
+            stream: false,
+            ..RecordOptions::default()
+        },
+        &mut commander,
+    )
+    .unwrap();
+    assert_eq!(summary.ticks, 200);
+    let rec = reader::read(&summary.files[0]).unwrap();
+    assert_eq!(rec.end, End::Finished);
+    let timing: Vec<u64> = rec.timing.iter().map(|t| t.tick).collect();
+    assert_eq!(timing, vec![199, 203]);
+    for module in ["left", "right"] {
+        let ticks: Vec<u64> = rec
+            .clock
+            .iter()
+            .filter(|(m, _)| m == module)
+            .map(|(_, c)| c.tick)
+            .collect();
+        assert_eq!(ticks, vec![199, 203], "{module}");
+        let health: Vec<u64> = rec
+            .health
+            .iter()
+            .filter(|(m, _)| m == module)
+            .map(|(_, h)| h.tick)
+            .collect();
+        assert_eq!(health, vec![199, 203], "{module}");
+    }
+    // The file's last statistics are the summary's.
+    let last = rec.timing.last().unwrap();
+    assert_eq!(last.missed, summary.timing.missed);
+    assert_eq!(summary.timing.missed, 3);
+}

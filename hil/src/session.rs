@@ -10,7 +10,10 @@ use rig_daq::config::{RigConfig, Transport};
 use rig_daq::daemon::{self, RecordOptions, RecordSummary, TickLoop, TickOutcome};
 use rig_daq::recorder::SessionAttachment;
 
-use crate::lockstep::{mock_plants, replay_from_csv, Replay};
+use rig_daq::command::{Commander, TickContext, WheelCommand};
+use rig_daq::sample::Sample;
+
+use crate::lockstep::{mock_plants, replay_from_csv, Replay, ReplayMove};
 use crate::mock_robot::{MockRobot, MockRobotOptions};
 use crate::params::Params;
 use crate::trajectory::Trajectory;
@@ -194,9 +197,55 @@ pub fn session_metadata(
     (extra, attachments)
 }
 
+/// Where a HIL run is, handed to [`run_hil_with`]'s hook after every tick (for a progress bar).
+#[derive(Clone, Copy, Debug)]
+pub struct HilProgress<'a> {
+    /// The tick just run.
+    pub tick: u64,
+    /// Ticks the replay lasts.
+    pub ticks: u64,
+    /// The tick period.
+    pub period: std::time::Duration,
+    /// The move tick falls in, with its number (1-based), if the replay has moves.
+    pub current_move: Option<(usize, &'a ReplayMove)>,
+    /// Moves in the replay.
+    pub moves: usize,
+}
+
+/// The replay, noting the tick it was last asked for.
+struct Watched<'a> {
+    replay: &'a mut Replay,
+    tick: Option<u64>,
+}
+
+impl Commander for Watched<'_> {
+    fn command(&mut self, tick: &TickContext, out: &mut [WheelCommand], extra: &mut Vec<Sample>) {
+        self.tick = Some(tick.index);
+        self.replay.command(tick, out, extra);
+    }
+
+    fn finished(&self, tick: &TickContext) -> bool {
+        self.replay.finished(tick)
+    }
+
+    fn describe(&self, tick: &TickContext) -> Option<String> {
+        self.replay.describe(tick)
+    }
+}
+
 /// Run `run` on `config`'s rig on `clock`: see the module docs. The replay is made (and a bad
 /// CSV refused) before any device is opened, so no motor turns on a bad input.
 pub fn run_hil(config: &RigConfig, clock: Clock, run: HilRun) -> Result<HilOutcome> {
+    run_hil_with(config, clock, run, &mut |_| {})
+}
+
+/// [`run_hil`], calling `progress` after every tick (on the tick thread: keep it short).
+pub fn run_hil_with(
+    config: &RigConfig,
+    clock: Clock,
+    run: HilRun,
+    progress: &mut dyn FnMut(&HilProgress<'_>),
+) -> Result<HilOutcome> {
     let mut replay = make_replay(config, &run)?;
     if replay.is_empty() {
         return Err(HilError::Invalid(format!(
@@ -229,7 +278,22 @@ pub fn run_hil(config: &RigConfig, clock: Clock, run: HilRun) -> Result<HilOutco
     record.session_extra.extend(extra);
     record.attachments.extend(attachments);
     let mut tick_loop = TickLoop::open(config, rig, record)?;
-    while tick_loop.tick(&mut replay) == TickOutcome::Continue {}
+    let ticks = replay.len() as u64;
+    let mut watched = Watched {
+        replay: &mut replay,
+        tick: None,
+    };
+    while tick_loop.tick(&mut watched) == TickOutcome::Continue {
+        if let Some(tick) = watched.tick {
+            progress(&HilProgress {
+                tick,
+                ticks,
+                period: config.period,
+                current_move: watched.replay.move_at(tick),
+                moves: watched.replay.moves.len(),
+            });
+        }
+    }
     let summary = tick_loop.finish()?;
     Ok(HilOutcome {
         summary,

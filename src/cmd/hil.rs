@@ -9,7 +9,7 @@ use anyhow::Context;
 use rig_daq::config::RigConfig;
 use rig_daq::daemon::{self, RecordOptions, SignalGuard, StopFlag};
 use rig_hil::mock_robot::MockRobotOptions;
-use rig_hil::session::{run_hil, HilOutcome, HilRun, ReplaySource};
+use rig_hil::session::{run_hil_with, HilOutcome, HilProgress, HilRun, ReplaySource};
 
 /// `rig hil ...`.
 #[derive(Debug, Clone, PartialEq, clap::Subcommand)]
@@ -115,7 +115,9 @@ fn run_run(args: RunArgs) -> anyhow::Result<ExitCode> {
     };
     let clock = daemon::clock_for(&config, virtual_time);
     let started = Instant::now();
-    let outcome = run_hil(&config, clock, hil)?;
+    let mut progress = Progress::new();
+    let outcome = run_hil_with(&config, clock, hil, &mut |p| progress.update(p))?;
+    progress.done();
     let took = started.elapsed();
     print_outcome(&outcome, took);
     let Some(file) = outcome.summary.files.first().cloned() else {
@@ -139,6 +141,68 @@ fn run_run(args: RunArgs) -> anyhow::Result<ExitCode> {
         }
     }
     Ok(code)
+}
+
+/// The run's progress: a bar (the path's time, the current move) on a terminal, else one line
+/// per move on stderr.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    /// The move the last line was about.
+    shown: Option<usize>,
+}
+
+/// Ticks between two updates of the bar (10 a second at 5 ms): drawing is the tick thread's.
+const BAR_EVERY_TICKS: u64 = 20;
+
+impl Progress {
+    fn new() -> Progress {
+        let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
+            let bar = indicatif::ProgressBar::new(0);
+            if let Ok(style) = indicatif::ProgressStyle::with_template(
+                "rig hil run {bar:30.cyan/blue} {msg} (elapsed {elapsed})",
+            ) {
+                bar.set_style(style);
+            }
+            bar
+        });
+        Progress { bar, shown: None }
+    }
+
+    fn update(&mut self, p: &HilProgress<'_>) {
+        let period_s = p.period.as_secs_f64();
+        let t = (p.tick + 1) as f64 * period_s;
+        let total = p.ticks as f64 * period_s;
+        let what = match p.current_move {
+            Some((i, m)) => format!("move {i} of {}: {}", p.moves, m.kind.name()),
+            None => "between moves".to_string(),
+        };
+        match &self.bar {
+            Some(bar) => {
+                if p.tick.is_multiple_of(BAR_EVERY_TICKS) || p.tick + 1 >= p.ticks {
+                    bar.set_length(p.ticks);
+                    bar.set_position(p.tick + 1);
+                    bar.set_message(format!("{t:.1} s of {total:.1} s, {what}"));
+                }
+            }
+            None => {
+                let now = p.current_move.map(|(i, _)| i);
+                if now.is_some() && now != self.shown {
+                    self.shown = now;
+                    let t = p.tick as f64 * period_s;
+                    eprintln!(
+                        "rig hil run: {t:.2} s of {total:.2} s, tick {}, {what}",
+                        p.tick
+                    );
+                }
+            }
+        }
+    }
+
+    fn done(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
 }
 
 /// The report folder beside a recording: `NAME.report/`.

@@ -148,6 +148,17 @@ pub struct ModuleArgs {
     /// How long the module takes to answer a TIME_SYNC, µs (a firmware that handles it late).
     #[arg(long, default_value_t = 0)]
     pub sync_reply_delay_us: u32,
+    /// Take the next sample this long after each COMMAND, µs (default: on the module's own
+    /// timer only); half the host's period puts every sample midway between two commands.
+    #[arg(long)]
+    pub sample_after_command_us: Option<u32>,
+    /// A motor fault: the sensor sees this much more current, A, from `--fault-after-ms` after
+    /// the stream started (an over-current for the host to stop on).
+    #[arg(long, default_value_t = 0.0)]
+    pub fault_current_a: f64,
+    /// When `--fault-current-a` starts, ms after the stream started.
+    #[arg(long, default_value_t = 0)]
+    pub fault_after_ms: u64,
     /// Also make this symlink to the pseudo-terminal (a stable name, as `/dev/serial/by-id/…`
     /// is for a USB adapter), replacing one that is there, and remove it on exit: a module
     /// started again with the same `--link` is the same port plugged back.
@@ -156,6 +167,11 @@ pub struct ModuleArgs {
     /// Stop after this many seconds (default: run until killed).
     #[arg(long)]
     pub seconds: Option<f64>,
+    /// Serve under SCHED_FIFO with locked memory, as steady as a module's firmware (a shared
+    /// machine otherwise delays the mock's samples by milliseconds; refused without the right
+    /// privileges, with a warning).
+    #[arg(long)]
+    pub realtime: bool,
 }
 
 impl ModuleArgs {
@@ -172,6 +188,9 @@ impl ModuleArgs {
             seed: self.seed,
             module_amps: self.module_amps,
             sync_reply_delay_us: self.sync_reply_delay_us,
+            sample_after_command_us: self.sample_after_command_us,
+            fault_current_a: self.fault_current_a,
+            fault_after_ms: self.fault_after_ms,
             ..ModuleConfig::default()
         }
     }
@@ -314,6 +333,12 @@ fn module(args: &ModuleArgs) -> anyhow::Result<ExitCode> {
         args.id, args.baud
     );
     let stop = stop_after(args.seconds)?;
+    if args.realtime {
+        // After the timer thread exists, so only the serving thread runs SCHED_FIFO; below
+        // the host's tick thread (80), which must win a shared core.
+        let grant = rig_daq::scheduler::request_realtime(70);
+        tracing::info!(?grant, "realtime");
+    }
     let served = serve_serial(&mut module, &mut pty.master, &clock, &stop);
     // The name goes before the device, as an unplugged adapter's does: a host reopening it
     // never finds a PTY that is not this module's.
@@ -322,8 +347,8 @@ fn module(args: &ModuleArgs) -> anyhow::Result<ExitCode> {
     }
     let stats = served.context("serving the mock module")?;
     eprintln!(
-        "rig: mock module done: {} frames sent, {} received, {} writes failed",
-        stats.frames_sent, stats.frames_received, stats.write_failures
+        "rig: mock module done: {} frames sent, {} received, {} writes failed, {} STOP_ALL received",
+        stats.frames_sent, stats.frames_received, stats.write_failures, stats.stops_received
     );
     Ok(ExitCode::SUCCESS)
 }

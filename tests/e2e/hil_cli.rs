@@ -226,3 +226,42 @@ fn hil_run_with_a_path_that_is_not_there_says_what_a_path_is() {
         "{stderr}"
     );
 }
+
+#[test]
+fn hil_run_prints_a_line_per_move_when_not_on_a_terminal() {
+    let dir = tempfile::tempdir().unwrap();
+    // stderr is a pipe here, not a terminal: no bar, one line per move.
+    let out = run(rig()
+        .args(["hil", "run", "--virtual-time", "--no-analyze", "--config"])
+        .arg(repo("configs/mock-diff2.toml"))
+        .arg("--out")
+        .arg(dir.path()));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let rec = reader::read(file_of(&stdout)).unwrap();
+    let meta = &rec.metadata["rig"];
+    // The moves as the file states them: `KIND FIRST_TICK TICKS`.
+    let moves: Vec<(String, u64)> = (1..)
+        .map_while(|i| meta.get(&format!("hil.move.{i}")))
+        .map(|v| {
+            let p: Vec<&str> = v.split_whitespace().collect();
+            (p[0].to_string(), p[1].parse().unwrap())
+        })
+        .collect();
+    // diff2's square: four straights and three turns.
+    assert_eq!(moves.len(), 7, "{meta:?}");
+    let lines: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("rig hil run: "))
+        .collect();
+    assert_eq!(lines.len(), moves.len(), "{stderr}");
+    let total_s = 5143.0 * 0.005;
+    for (i, (line, (kind, first))) in lines.iter().zip(&moves).enumerate() {
+        let expected = format!(
+            "rig hil run: {:.2} s of {total_s:.2} s, tick {first}, move {} of 7: {kind}",
+            *first as f64 * 0.005,
+            i + 1
+        );
+        assert_eq!(*line, expected);
+    }
+}

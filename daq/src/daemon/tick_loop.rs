@@ -89,6 +89,10 @@ pub struct TickLoop {
     link_gaps: Vec<LinkGap>,
     /// The tick and timing the last statistics (timing, health, clock) went out with.
     stats_sent: Option<(u64, crate::scheduler::TimingStats)>,
+    /// A tick the scheduler handed out that did not run, because the run stopped while waiting
+    /// for it: its wait is in the closing statistics, which therefore carry its number (not the
+    /// last tick run's, which a statistics tick may already have written).
+    unrun_tick: Option<u64>,
 }
 
 /// One line for a source's failure: a warning the first time, then quiet while it stays down
@@ -220,6 +224,7 @@ impl TickLoop {
             down: vec![None; rig.sources.len()],
             link_gaps: Vec::new(),
             stats_sent: None,
+            unrun_tick: None,
             config: config.clone(),
             rig,
             options,
@@ -342,9 +347,11 @@ impl TickLoop {
         }
         let tick = self.scheduler.wait_next();
         if self.total_ticks.is_some_and(|total| tick.index >= total) {
+            self.unrun_tick = Some(tick.index);
             return TickOutcome::Stopped(self.stop.get_or_insert(StopCause::Duration).clone());
         }
         if let Some(cause) = self.stop_cause_before() {
+            self.unrun_tick = Some(tick.index);
             return TickOutcome::Stopped(cause);
         }
         let woke = self.clock.now();
@@ -700,9 +707,10 @@ impl TickLoop {
         events.push(("stop".into(), stop.to_string()));
         // Final statistics, so the file's last /daq/timing and health records match the summary;
         // once per tick: a run stopped from outside right after a statistics tick has them.
-        let fresh = self.stats_sent != Some((self.last_tick, timing)) || !self.ran_any;
+        let stats_tick = self.unrun_tick.unwrap_or(self.last_tick);
+        let fresh = self.stats_sent != Some((stats_tick, timing)) || !self.ran_any;
         let final_batch = Batch {
-            tick: self.last_tick,
+            tick: stats_tick,
             samples: Vec::new(),
             gap: None,
             timing: fresh.then_some(timing),

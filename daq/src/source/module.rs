@@ -102,6 +102,9 @@ pub struct ModuleSource<L> {
     reconnects_seen: u64,
     /// The samples' one-way delays, for the drift, where the link stamps arrivals.
     envelope: DelayEnvelope,
+    /// The tick period, to give a sample the tick due at or after its arrival rather than the
+    /// tick whose poll happened to read it ([`ModuleSource::with_period`]).
+    period: Option<Duration>,
 }
 
 impl<L: Link + Send> ModuleSource<L> {
@@ -188,7 +191,17 @@ impl<L: Link + Send> ModuleSource<L> {
             sync_from: 0,
             reconnects_seen: 0,
             envelope: DelayEnvelope::new(ENVELOPE_BIN, ENVELOPE_BINS),
+            period: None,
         })
+    }
+
+    /// Stamp each sample with the first tick due at or after its arrival on a link that stamps
+    /// arrivals (the tick a punctual loop would have read it on), instead of the tick whose
+    /// poll read it: a tick that wakes late otherwise takes in the sample that arrived after
+    /// its deadline too, so one tick gets two samples and the next none.
+    pub fn with_period(mut self, period: Duration) -> Self {
+        self.period = Some(period).filter(|p| !p.is_zero());
+        self
     }
 
     /// `FAULT` messages the module has sent so far (each is also logged).
@@ -339,6 +352,35 @@ impl<L: Link + Send> ModuleSource<L> {
     }
 }
 
+/// The first tick due at or after `at` (tick `k` is due at `tick.deadline + (k − tick.index) ·
+/// period`), at most one past `tick`: samples read by a late poll that arrived after its
+/// deadline belong to the next tick.
+fn tick_due_at(tick: &Tick, period: Duration, at: Duration) -> u64 {
+    if at <= tick.deadline {
+        let behind = (tick.deadline - at).as_nanos() / period.as_nanos();
+        tick.index
+            .saturating_sub(u64::try_from(behind).unwrap_or(u64::MAX))
+    } else {
+        tick.index + 1
+    }
+}
+
+/// The host tick whose low 32 bits are `wire`, nearest to `now` (the wire tick wraps after 248
+/// days at 5 ms; a command is never that old).
+fn unwrap_tick(now: u64, wire: u32) -> u64 {
+    let base = now & !0xFFFF_FFFF;
+    [
+        base.checked_sub(1 << 32),
+        Some(base),
+        base.checked_add(1 << 32),
+    ]
+    .into_iter()
+    .flatten()
+    .map(|high| high | u64::from(wire))
+    .min_by_key(|t| t.abs_diff(now))
+    .unwrap_or(u64::from(wire))
+}
+
 impl<L: Link + Send> Source for ModuleSource<L> {
     fn name(&self) -> &str {
         &self.name
@@ -403,11 +445,17 @@ impl<L: Link + Send> Source for ModuleSource<L> {
                     if let (Some(at), false) = (arrived, self.clock.is_virtual()) {
                         self.envelope.observe(at, device_time_us);
                     }
+                    let sample_tick = match (arrived, self.period) {
+                        (Some(at), Some(period)) => tick_due_at(tick, period, at),
+                        _ => tick.index,
+                    };
+                    let applied = (s.command_tick != link::Sample::NO_COMMAND)
+                        .then(|| unwrap_tick(tick.index, s.command_tick));
                     for c in &self.channels {
                         let ch = usize::from(c.channel);
                         out.push(Sample {
                             topic: Topic::new(c.wheel, Quantity::Current),
-                            tick: tick.index,
+                            tick: sample_tick,
                             host_time,
                             device_time_us: Some(device_time_us),
                             sequence: Some(event.unwrapped),
@@ -415,6 +463,19 @@ impl<L: Link + Send> Source for ModuleSource<L> {
                             value: c.calibration.apply(self.amps(&s, ch, &c.acs712)),
                             unit: Unit::Ampere,
                         });
+                        if let Some(applied) = applied {
+                            out.push(Sample {
+                                topic: Topic::new(c.wheel, Quantity::Applied),
+                                tick: sample_tick,
+                                host_time,
+                                device_time_us: Some(device_time_us),
+                                sequence: Some(event.unwrapped),
+                                // The wire's 32 bits (wraps after 248 days at 5 ms).
+                                raw: s.command_tick as i32,
+                                value: applied as f64,
+                                unit: Unit::Raw,
+                            });
+                        }
                     }
                 }
                 Message::TimeSyncReply {

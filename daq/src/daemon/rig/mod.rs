@@ -1,7 +1,5 @@
 //! From a checked config to live sources: one per drive module, ADS1115 and INA219.
 
-use std::collections::BTreeMap;
-
 use rig_clock::Clock;
 use rig_drivers::ina219::Ina219;
 use rig_drivers::link::{CanLink, Reconnect, ThreadedSerialLink};
@@ -65,7 +63,16 @@ pub fn open_rig_with(
                 _ => None,
             })
             .collect();
-        let source = open_module(i, m, drives, channels, &clock, &mut mocks, &mut dynamixel)?;
+        let chained = dynamixel.remove(&i);
+        let source = open_module(
+            m,
+            drives,
+            channels,
+            &clock,
+            config.period,
+            &mut mocks,
+            chained,
+        )?;
         sources.push(RigSource { source, drives });
     }
     for (i, a) in config.ads1115.iter().enumerate() {
@@ -158,14 +165,16 @@ pub fn open_rig_with(
     Ok(Rig { clock, sources })
 }
 
+/// Open one drive module; `chained` is its source when it sits on a Dynamixel chain (opened
+/// before the modules).
 fn open_module(
-    index: usize,
     m: &ModuleConfig,
     drives: Option<usize>,
     channels: Vec<ModuleChannel>,
     clock: &Clock,
+    period: std::time::Duration,
     mocks: &mut mock::MockRig,
-    dynamixel: &mut BTreeMap<usize, Box<dyn Source>>,
+    chained: Option<Box<dyn Source>>,
 ) -> Result<Box<dyn Source>, SourceError> {
     let device = format!("module {}", m.name);
     let open_err = |e: &dyn std::fmt::Display| SourceError::Open {
@@ -179,30 +188,30 @@ fn open_module(
             // in the background, never on the tick.
             let link = ThreadedSerialLink::open(&port, *baud, Reconnect::default(), clock.clone())
                 .map_err(|e| open_err(&e))?;
-            Box::new(ModuleSource::open_within(
-                &m.name,
-                m.id,
-                link,
-                clock.clone(),
-                channels,
-                SERIAL_IDENTIFY_WINDOW,
-            )?)
+            Box::new(
+                ModuleSource::open_within(
+                    &m.name,
+                    m.id,
+                    link,
+                    clock.clone(),
+                    channels,
+                    SERIAL_IDENTIFY_WINDOW,
+                )?
+                .with_period(period),
+            )
         }
         Transport::Can { interface } => open_can(m, interface, channels, clock)?,
         // Opened as chains, one per port, before the modules (`open_dynamixel_chains`).
-        Transport::Dynamixel { .. } => match dynamixel.remove(&index) {
+        Transport::Dynamixel { .. } => match chained {
             Some(source) => source,
             None => return Err(open_err(&"not on any Dynamixel chain")),
         },
         Transport::Mock { .. } => {
             let link = mocks.module_link(m, drives)?;
-            Box::new(ModuleSource::open(
-                &m.name,
-                m.id,
-                link,
-                clock.clone(),
-                channels,
-            )?)
+            Box::new(
+                ModuleSource::open(&m.name, m.id, link, clock.clone(), channels)?
+                    .with_period(period),
+            )
         }
     })
 }

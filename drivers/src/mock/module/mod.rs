@@ -93,6 +93,18 @@ pub struct ModuleConfig {
     /// firmware that handles it late in its main loop. The reply carries the module time it is
     /// sent at, as the protocol asks, so only the round trip grows.
     pub sync_reply_delay_us: u32,
+    /// Take the next sample this long after each `COMMAND`, µs, instead of on the module's own
+    /// timer alone (`None`, the default): a module locked to the host's commands. At half the
+    /// host's period each sample falls midway between two commands and reports the last one
+    /// (its `command_tick`) whatever the commands' jitter up to half a period; on its own timer
+    /// a module samples at a fixed phase set by the first command, and wherever that falls near
+    /// a later command's arrival, jitter decides which of the two a sample reports.
+    pub sample_after_command_us: Option<u32>,
+    /// A fault on the motor (a stall, a short): from `fault_after_ms` after the stream started,
+    /// the sensor sees this much more current, A. 0: none.
+    pub fault_current_a: f64,
+    /// When [`ModuleConfig::fault_current_a`] starts, ms after the stream started.
+    pub fault_after_ms: u64,
 }
 
 impl Default for ModuleConfig {
@@ -118,6 +130,9 @@ impl Default for ModuleConfig {
             sensor_gain: 1.0,
             sensor_offset_a: 0.0,
             sync_reply_delay_us: 0,
+            sample_after_command_us: None,
+            fault_current_a: 0.0,
+            fault_after_ms: 0,
         }
     }
 }
@@ -190,6 +205,8 @@ pub struct MockModule<P: Plant = DcMotor> {
     true_current_a: f64,
     /// Before this host time the ADC has no valid conversion yet.
     adc_ready: Duration,
+    /// Host time the sample stream first started (for the fault knob).
+    stream_started: Option<Duration>,
 }
 
 impl<P: Plant> std::fmt::Debug for MockModule<P> {
@@ -261,6 +278,7 @@ impl<P: Plant> MockModule<P> {
             last_feed: now,
             true_current_a: 0.0,
             adc_ready,
+            stream_started: None,
         })
     }
 
@@ -336,6 +354,16 @@ impl<P: Plant> MockModule<P> {
         if t > self.now {
             let dt_s = (t - self.now).as_secs_f64();
             self.true_current_a = self.plant.step(self.drive, dt_s);
+            let fault_a = match self.stream_started {
+                Some(s)
+                    if self.config.fault_current_a != 0.0
+                        && t >= s + Duration::from_millis(self.config.fault_after_ms) =>
+                {
+                    self.config.fault_current_a
+                }
+                _ => 0.0,
+            };
+            self.true_current_a += fault_a;
             self.current
                 .set(self.config.sensor_gain * self.true_current_a + self.config.sensor_offset_a);
             self.now = t;
@@ -415,6 +443,7 @@ impl<P: Plant> MockModule<P> {
     fn start_stream(&mut self, t: Duration) {
         if !self.streaming {
             self.streaming = true;
+            self.stream_started.get_or_insert(t);
             // First sample one period from now, on the module's clock.
             self.next_sample_us =
                 self.config.module_time_us(t) + u64::from(self.config.sample_period_us);
@@ -479,6 +508,9 @@ impl<P: Plant> MockModule<P> {
         self.command_tick = c.tick;
         self.last_feed = t;
         self.start_stream(t);
+        if let Some(after) = self.config.sample_after_command_us {
+            self.next_sample_us = self.config.module_time_us(t) + u64::from(after);
+        }
         let lag = Duration::from_secs_f64(self.config.lag_ms.max(0.0) / 1000.0);
         self.pending.push_back((t + lag, drive));
     }

@@ -249,6 +249,8 @@ pub struct ServeStats {
     pub frames_received: u64,
     /// Writes that failed (no peer on the PTY); those frames are lost.
     pub write_failures: u64,
+    /// `STOP_ALL`s received for this module (its id or broadcast).
+    pub stops_received: u64,
 }
 
 /// Serve `module` on an open port (a UART or a PTY master) in real time on `clock` until `stop`
@@ -289,6 +291,11 @@ pub fn serve_serial<P: Plant>(
                 let t = clock.now();
                 for f in dec.frames(&rx[..n]) {
                     stats.frames_received += 1;
+                    if matches!(f.message, Message::StopAll)
+                        && (f.module == c.id || f.module == crate::link::BROADCAST)
+                    {
+                        stats.stops_received += 1;
+                    }
                     module.handle_at(t, &f, &mut out);
                 }
             }
