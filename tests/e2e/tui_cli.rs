@@ -151,13 +151,18 @@ fn recordings(dir: &Path) -> Vec<PathBuf> {
 
 /// The measured current in the wheel table's row of wheel `n`.
 fn table_current(pane: &str, n: u32) -> f64 {
+    table_cell(pane, n, 1)
+}
+
+/// Column `col` of wheel `n`'s row of the table (1 last A, 2 mean A, 3 peak A).
+fn table_cell(pane: &str, n: u32, col: usize) -> f64 {
     let row = pane
         .lines()
         .find(|l| l.starts_with(&format!("│{n}     ")))
         .unwrap_or_else(|| panic!("no table row of wheel {n} in\n{pane}"));
     row.trim_start_matches('│')
         .split_whitespace()
-        .nth(1)
+        .nth(col)
         .unwrap()
         .parse()
         .unwrap()
@@ -328,10 +333,11 @@ fn attach_watches_a_running_recording_read_only() {
         "{pane}"
     );
     tmux.wait_for("● REC ", 10);
-    // The recording drives its profile: currents reach the table.
+    // The recording drives its profile: currents reach the table (its mean, since one noisy
+    // sample of a wheel cruising at ~0.1 A can read below any threshold).
     std::thread::sleep(Duration::from_millis(1500));
     let pane = tmux.capture();
-    assert!(table_current(&pane, 1).abs() > 0.05, "{pane}");
+    assert!(table_cell(&pane, 1, 2).abs() > 0.05, "{pane}");
     // The rig's keys are refused, the screen's own still work.
     tmux.keys("s");
     tmux.wait_for("watching read-only", 5);
