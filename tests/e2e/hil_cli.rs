@@ -265,3 +265,86 @@ fn hil_run_prints_a_line_per_move_when_not_on_a_terminal() {
         assert_eq!(*line, expected);
     }
 }
+
+/// The figures of `rig analyze --json` that do not depend on the input's format.
+fn figures(v: &serde_json::Value) -> Vec<(String, f64)> {
+    let mut out = vec![("lag_s".to_string(), v["lag_s"].as_f64().unwrap())];
+    for w in v["wheels"].as_array().unwrap() {
+        for key in ["lag_s", "mean_error_pct", "std_error_pct", "rmse_a"] {
+            out.push((format!("{} {key}", w["name"]), w[key].as_f64().unwrap()));
+        }
+    }
+    for which in ["simulated", "measured"] {
+        for method in ["signed", "absolute", "positive"] {
+            let e = v["energy_j"][which][method].as_f64().unwrap();
+            out.push((format!("energy {which} {method}"), e));
+        }
+    }
+    out
+}
+
+#[test]
+fn an_mcap_recording_and_the_same_data_as_csv_give_the_same_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = run(rig()
+        .args(["hil", "run", "--virtual-time", "--no-analyze", "--config"])
+        .arg(repo("configs/mock-diff2.toml"))
+        .arg("--out")
+        .arg(dir.path()));
+    let file = file_of(&String::from_utf8_lossy(&out.stdout));
+    let analyze = |args: &[&std::ffi::OsStr], out: &str| -> serde_json::Value {
+        let o = run(rig()
+            .arg("analyze")
+            .args(args)
+            .args(["--json", "--supply-v", "12", "--out"])
+            .arg(dir.path().join(out)));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let from_mcap = analyze(&[file.as_os_str()], "r-mcap");
+    // The same traces, the ones the MCAP path reads (measured on host time through each
+    // module's fitted clock), written as the CSV logs a lab would have.
+    let input = rig_hil::recording::run_input(&file).unwrap();
+    assert_eq!(input.wheels.len(), 2);
+    let mut sim = String::from("time_s,wheel1,wheel2\n");
+    let (s1, s2) = (&input.wheels[0].simulated, &input.wheels[1].simulated);
+    assert_eq!(s1.time_s, s2.time_s);
+    for (k, t) in s1.time_s.iter().enumerate() {
+        sim.push_str(&format!("{t:.9},{},{}\n", s1.current_a[k], s2.current_a[k]));
+    }
+    // Measured: one row per time, each wheel's cell empty where its module had no sample.
+    let mut rows: std::collections::BTreeMap<String, [Option<f64>; 2]> = Default::default();
+    for (w, pair) in input.wheels.iter().enumerate() {
+        for (t, i) in pair.measured.time_s.iter().zip(&pair.measured.current_a) {
+            rows.entry(format!("{:020.9}", t + 1000.0)).or_default()[w] = Some(*i);
+        }
+    }
+    let mut meas = String::from("time_s,wheel1,wheel2\n");
+    for (t, cells) in &rows {
+        let t: f64 = t.parse::<f64>().unwrap() - 1000.0;
+        let cell = |c: Option<f64>| c.map_or(String::new(), |v| v.to_string());
+        meas.push_str(&format!("{t:.9},{},{}\n", cell(cells[0]), cell(cells[1])));
+    }
+    let (sim_csv, meas_csv) = (dir.path().join("sim.csv"), dir.path().join("meas.csv"));
+    std::fs::write(&sim_csv, sim).unwrap();
+    std::fs::write(&meas_csv, meas).unwrap();
+    let from_csv = analyze(
+        &[
+            "--sim".as_ref(),
+            sim_csv.as_os_str(),
+            "--measured".as_ref(),
+            meas_csv.as_os_str(),
+        ],
+        "r-csv",
+    );
+    let (a, b) = (figures(&from_mcap), figures(&from_csv));
+    assert_eq!(a.len(), b.len());
+    for ((name, x), (_, y)) in a.iter().zip(&b) {
+        // The CSV's times are written to the nanosecond: equal to rounding.
+        assert!(
+            (x - y).abs() <= 1e-6 * x.abs().max(1e-3),
+            "{name}: MCAP {x}, CSV {y}"
+        );
+    }
+    // And the figures are a real comparison, not two empty ones.
+    assert!(a[0].1.abs() > 1e-4, "lag {}", a[0].1);
+}
