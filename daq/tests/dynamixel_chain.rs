@@ -23,19 +23,23 @@ const VELOCITY_UNIT: f64 = 0.229 * 2.0 * std::f64::consts::PI / 60.0;
 
 type Sources = Vec<DynamixelSource<TTYPort>>;
 
-fn chain(ids: &[u8], options: ChainOptions, clock: &Clock) -> (MockChain, Sources) {
-    let servos = ids.iter().map(|&id| ServoConfig::mx64(id)).collect();
-    let (mock, host) = MockChain::start_with(servos, Pacing::Instant, clock.clone()).unwrap();
-    let bus = Bus::new(host, clock.clone()).with_timeout(Duration::from_secs(2));
-    let servos = ids
-        .iter()
+/// One servo per id, each on the wheel of its number.
+fn chain_servos(ids: &[u8]) -> Vec<ChainServo> {
+    ids.iter()
         .map(|&id| ChainServo {
             name: format!("wheel{id}"),
             id,
             wheel: id,
             calibration: Calibration::IDENTITY,
         })
-        .collect();
+        .collect()
+}
+
+fn chain(ids: &[u8], options: ChainOptions, clock: &Clock) -> (MockChain, Sources) {
+    let servos = ids.iter().map(|&id| ServoConfig::mx64(id)).collect();
+    let (mock, host) = MockChain::start_with(servos, Pacing::Instant, clock.clone()).unwrap();
+    let bus = Bus::new(host, clock.clone()).with_timeout(Duration::from_secs(2));
+    let servos = chain_servos(ids);
     let sources = DynamixelSource::open_chain(bus, servos, clock.clone(), options).unwrap();
     (mock, sources)
 }
@@ -238,15 +242,7 @@ fn open_after_damaged_answers(
     let (mock, host) = MockChain::start_with(servos, Pacing::Instant, clock.clone()).unwrap();
     mock.corrupt_answers(corrupt);
     let bus = Bus::new(host, clock.clone());
-    let servos = ids
-        .iter()
-        .map(|&id| ChainServo {
-            name: format!("wheel{id}"),
-            id,
-            wheel: id,
-            calibration: Calibration::IDENTITY,
-        })
-        .collect();
+    let servos = chain_servos(ids);
     let opened = DynamixelSource::open_chain(bus, servos, clock.clone(), ChainOptions::default());
     (mock, opened)
 }
