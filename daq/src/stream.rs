@@ -59,6 +59,21 @@ pub struct Snapshot {
     pub wheels: Vec<WheelSnapshot>,
     /// The file being written.
     pub file: String,
+    /// Each drive module's link counters and clock estimate (absent in streams of older rigs).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub links: Vec<LinkSnapshot>,
+}
+
+/// One drive module's link in a [`Snapshot`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LinkSnapshot {
+    /// The module's name.
+    pub name: String,
+    /// Its counters so far.
+    pub health: crate::recorder::schema::LinkHealth,
+    /// Its clock against the host's, once estimated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clock: Option<crate::timesync::ClockEstimate>,
 }
 
 /// One wheel in a [`Snapshot`].

@@ -83,7 +83,7 @@ pub enum Verdict {
 }
 
 /// A module clock against the host clock.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ClockEstimate {
     /// The module clock at host time zero, µs.
     pub offset_us: f64,

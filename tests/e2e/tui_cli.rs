@@ -338,6 +338,20 @@ fn attach_watches_a_running_recording_read_only() {
     std::thread::sleep(Duration::from_millis(1500));
     let pane = tmux.capture();
     assert!(table_cell(&pane, 1, 2).abs() > 0.05, "{pane}");
+    // The stream carries each module's link: its row in the links pane, frames counted.
+    for module in ["m1", "m2"] {
+        let row = pane
+            .lines()
+            .find(|l| l.contains(&format!("││{module} ")))
+            .unwrap_or_else(|| panic!("no link row of {module} in\n{pane}"));
+        let frames_per_s: f64 = row
+            .split("││")
+            .nth(1)
+            .and_then(|r| r.split_whitespace().nth(1))
+            .and_then(|f| f.parse().ok())
+            .unwrap_or_else(|| panic!("no frames/s in {row:?}"));
+        assert!(frames_per_s > 100.0, "{row}");
+    }
     // The rig's keys are refused, the screen's own still work.
     tmux.keys("s");
     tmux.wait_for("watching read-only", 5);

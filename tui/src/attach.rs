@@ -6,7 +6,7 @@ use std::sync::mpsc::{self, Receiver};
 
 use rig_daq::stream::{Message, Snapshot, StreamClient, StreamError};
 
-use crate::update::{Chunk, Motors, Status, Timing, Update};
+use crate::update::{Chunk, Link, Motors, Status, Timing, Update};
 use crate::view::View;
 
 /// A stream being watched: its updates come from a reader thread.
@@ -103,10 +103,51 @@ pub fn updates_of(s: &Snapshot) -> [Update; 2] {
                 ..Timing::default()
             },
             dropped: s.dropped,
-            links: Vec::new(),
+            links: s
+                .links
+                .iter()
+                .map(|l| Link {
+                    name: l.name.clone(),
+                    health: l.health,
+                    clock: l.clock,
+                })
+                .collect(),
             file: (!s.file.is_empty()).then(|| s.file.clone().into()),
             motors: Motors::Unknown,
             chunks_dropped: 0,
         }),
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rig_daq::recorder::schema::LinkHealth;
+    use rig_daq::stream::LinkSnapshot;
+
+    #[test]
+    fn a_snapshots_links_reach_the_status() {
+        let s = Snapshot {
+            tick: 40,
+            links: vec![LinkSnapshot {
+                name: "m1".into(),
+                health: LinkHealth {
+                    frames: 41,
+                    crc_errors: 2,
+                    ..LinkHealth::default()
+                },
+                clock: None,
+            }],
+            ..Snapshot::default()
+        };
+        let [_, Update::Status(st)] = updates_of(&s) else {
+            panic!("a chunk, then a status");
+        };
+        assert_eq!(st.links.len(), 1);
+        assert_eq!(st.links[0].name, "m1");
+        assert_eq!(
+            (st.links[0].health.frames, st.links[0].health.crc_errors),
+            (41, 2)
+        );
+    }
 }

@@ -308,6 +308,22 @@ impl TickLoop {
         clocks(&self.rig)
     }
 
+    /// Each module's counters and clock for the live stream.
+    fn link_snapshots(&self) -> Vec<crate::stream::LinkSnapshot> {
+        let clocks = self.link_clocks();
+        self.link_health()
+            .into_iter()
+            .map(|(name, health)| {
+                let clock = clocks.iter().find(|(m, _)| *m == name).map(|(_, c)| *c);
+                crate::stream::LinkSnapshot {
+                    name,
+                    health,
+                    clock,
+                }
+            })
+            .collect()
+    }
+
     /// The wheel numbers, in the config's order: the slots of a commander's output.
     pub fn wheels(&self) -> &[u32] {
         &self.wheel_numbers
@@ -654,6 +670,7 @@ impl TickLoop {
                         })
                         .collect(),
                     file,
+                    links: self.link_snapshots(),
                 }));
             }
         }
