@@ -787,3 +787,52 @@ fn the_summary_gives_the_ticks_cpu_cost_as_the_file_does() {
     let (line, _, _) = tick_cost_on_the_real_clock(fixed);
     assert!(line.contains("now 300 µs)"), "{line}");
 }
+
+#[test]
+fn a_loop_opened_without_output_reads_every_tick_and_touches_no_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    // An unfinished file an output-less loop must leave alone, and a folder it must not make.
+    let unfinished = dir.path().join("killed.mcap");
+    std::fs::write(&unfinished, b"\x89MCAP0\r\n").unwrap();
+    let never_made = dir.path().join("not-made");
+    for out in [dir.path(), never_made.as_path()] {
+        let clock = Clock::virtual_clock();
+        let mut tick_loop = daemon::TickLoop::open(
+            &config(),
+            rig(&clock, vec![Counting::new(1), Counting::new(2)]),
+            RecordOptions {
+                no_output: true,
+                ..options(out, 100)
+            },
+        )
+        .unwrap();
+        let mut commander =
+            rig_daq::command::ProfileCommander::new(rig_daq::config::CommandProfile::None).unwrap();
+        let mut ticks = 0u64;
+        while tick_loop.tick(&mut commander) == daemon::TickOutcome::Continue {
+            // Every tick's current is there to read, from both sources.
+            let latest = tick_loop.latest();
+            assert_eq!(latest[0].map(|s| s.tick), Some(ticks));
+            assert_eq!(latest[1].map(|s| s.value), Some(ticks as f64 / 1000.0));
+            ticks += 1;
+        }
+        assert_eq!(ticks, 20);
+        assert!(!tick_loop.is_recording());
+        if out == dir.path() {
+            // A recording made for it is handed back, not taken.
+            let recording = tick_loop
+                .recording_maker()
+                .create(Some("offered.mcap"), &[], &[])
+                .unwrap();
+            let back = tick_loop.attach_recording(recording).unwrap_err();
+            back.finish().unwrap();
+            assert!(!tick_loop.is_recording());
+        }
+        let summary = tick_loop.finish().unwrap();
+        assert_eq!(summary.ticks, 20);
+        assert!(summary.files.is_empty(), "{:?}", summary.files);
+        assert!(summary.recovered.is_empty());
+    }
+    assert!(!never_made.exists());
+    assert!(unfinished.exists(), "the unfinished file was salvaged");
+}

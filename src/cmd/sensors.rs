@@ -1,26 +1,27 @@
 //! `rig sensors`: read the current sensors for a few seconds and print raw codes and amps.
 //!
-//! By default it runs the built-in mock: two ACS712-05B sensors on a mock ADS1115, fed by known
-//! current waveforms, and an INA219 on the same mock I²C bus, on the real clock. With
-//! `--i2c /dev/i2c-1` it reads real chips instead. The ADS1115 scan plan is checked against the
-//! tick before anything is read, exactly as the recorder will.
+//! By default it reads the built-in mock: ACS712s on a mock ADS1115 and an INA219 on the same
+//! mock I²C bus, fed the mock bus's known test current, on the real clock. With
+//! `--i2c /dev/i2c-1` it reads the same chips on hardware; with `--config rig.toml` it reads
+//! every sensor of a rig (its modules are opened and kept stopped).
+//!
+//! It runs rig's one tick loop ([`TickLoop`]) opened without output: the same sources, scan
+//! plan check, scheduler and lateness figures as `rig record`, so what it shows is what a
+//! recording of the same sensors would hold.
 
+use std::fmt::Write as _;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{anyhow, Context};
-use rig_clock::Clock;
-use rig_drivers::acs712::{Acs712, Variant, Wiring};
-use rig_drivers::ads1115::{Channel, DataRate, Pga};
-use rig_drivers::i2c::I2c;
-use rig_drivers::ina219::Ina219;
-use rig_drivers::mock::ads1115::MockAds1115;
-use rig_drivers::mock::bus::MockBus;
-use rig_drivers::mock::ina219::MockIna219;
-use rig_drivers::mock::signal::{Acs712Model, Signal};
-use rig_drivers::scan::{Ads1115Scan, CheckedPlan, I2cTiming, ScanMode, ScanPlan};
+use rig_daq::command::ProfileCommander;
+use rig_daq::config::{CommandProfile, CurrentSensor, I2cBus, RigConfig, WheelConfig};
+use rig_daq::daemon::{self, mock::test_current_a, RecordOptions, TickLoop, TickOutcome};
+use rig_drivers::acs712::{Variant, Wiring};
+use rig_drivers::ads1115::{Channel, Pga};
+use rig_drivers::ina219::{calibration_register, choose_current_lsb_ua};
 
 /// Arguments of `rig sensors`.
 #[derive(Debug, Clone, PartialEq, clap::Args)]
@@ -68,6 +69,10 @@ pub struct Args {
     /// Run the mock on a virtual clock (instant, deterministic) instead of the real one.
     #[arg(long)]
     pub virtual_clock: bool,
+    /// Read every sensor of this rig config instead of the chips the flags describe (its drive
+    /// modules are opened and kept stopped; the config's tick is used).
+    #[arg(long, value_name = "PATH", conflicts_with_all = ["i2c", "channels", "tick_ms"])]
+    pub config: Option<PathBuf>,
 }
 
 fn parse_channel(s: &str) -> Result<Channel, String> {
@@ -131,14 +136,110 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     run_with(&args, &mut stdout.lock())
 }
 
-/// The mock's current waveform for the n-th channel, amps: distinct, slow enough to follow at
-/// two lines a second, both signs, inside ±5 A.
-fn mock_current(n: usize) -> Signal {
-    match n {
-        0 => Signal::sine(0.4, 1.6, 0.5, 0.0),
-        1 => Signal::triangle(-2.0, 1.0, 0.25),
-        2 => Signal::square(-0.5, 1.5, 0.5, 0.5),
-        _ => Signal::sine(0.0, 2.5, 0.2, 1.0),
+/// The `[[ads1115]]` input name of an ADS1115 channel, as rig.toml writes it.
+fn input_name(c: Channel) -> &'static str {
+    match c {
+        Channel::SingleA0 => "A0",
+        Channel::SingleA1 => "A1",
+        Channel::SingleA2 => "A2",
+        Channel::SingleA3 => "A3",
+        Channel::DifferentialA0A1 => "A0-A1",
+        Channel::DifferentialA0A3 => "A0-A3",
+        Channel::DifferentialA1A3 => "A1-A3",
+        Channel::DifferentialA2A3 => "A2-A3",
+    }
+}
+
+/// The rig config the flags describe: one wheel per ADS1115 channel (wheels 1, 2, …), then the
+/// INA219 as the next wheel, all sensor-only, on the mock bus or `--i2c`'s.
+fn config_text(args: &Args) -> String {
+    let bus = match &args.i2c {
+        None => "mock".to_string(),
+        Some(p) => p.display().to_string(),
+    };
+    let bus = toml_string(&bus);
+    let mut t = String::new();
+    // `write!` to a String cannot fail.
+    let _ = write!(
+        t,
+        "[rig]\nname = \"rig sensors\"\nperiod_ms = {}\nsupply_v = 12.0\n\n\
+         [command]\nprofile = \"none\"\n\n\
+         [[ads1115]]\nname = \"adc\"\nbus = {bus}\naddress = {}\ndata_rate_sps = 860\n\
+         full_scale_v = {}\nmode = \"single_shot\"\ni2c_khz = {}\n",
+        args.tick_ms,
+        args.ads1115,
+        args.pga.full_scale_v(),
+        args.i2c_khz
+    );
+    for (i, c) in args.channels.iter().enumerate() {
+        let _ = write!(
+            t,
+            "\n[[wheel]]\nn = {}\ncurrent = {{ source = \"acs712\", adc = \"adc\", input = \"{}\", \
+             variant = \"{}\", vcc_v = {} }}\n",
+            i + 1,
+            input_name(*c),
+            args.acs712.suffix(),
+            args.vcc
+        );
+    }
+    if !args.no_ina219 {
+        let _ = write!(
+            t,
+            "\n[[wheel]]\nn = {}\ncurrent = {{ source = \"ina219\", bus = {bus}, address = {}, \
+             shunt_ohm = {}, max_current_a = 3.2 }}\n",
+            args.channels.len() + 1,
+            args.ina219,
+            args.shunt_ohms
+        );
+    }
+    t
+}
+
+/// `s` as a TOML basic string.
+fn toml_string(s: &str) -> String {
+    let mut out = String::from("\"");
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if c.is_control() => {
+                let _ = write!(out, "\\u{:04X}", c as u32);
+            }
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+/// What one wheel's sensor is, for the lines: its label and whether the mock bus feeds it (so
+/// its true current is known).
+struct View {
+    label: String,
+    mock: bool,
+}
+
+fn view(config: &RigConfig, w: &WheelConfig) -> View {
+    match &w.current {
+        CurrentSensor::Acs712 { adc, input, .. } => {
+            let a = &config.ads1115[*adc];
+            View {
+                label: format!("w{} {}", w.n, input_name(input.channel())),
+                mock: a.bus == I2cBus::Mock,
+            }
+        }
+        CurrentSensor::Ina219 { bus, address, .. } => View {
+            label: format!("w{} INA219@{address:#04x}", w.n),
+            mock: *bus == I2cBus::Mock,
+        },
+        CurrentSensor::Module { channel, .. } => View {
+            label: format!(
+                "w{} {} ch{channel}",
+                w.n,
+                config.module_of(w).map_or("module", |m| m.name.as_str())
+            ),
+            mock: false,
+        },
     }
 }
 
@@ -150,288 +251,211 @@ pub fn run_with(args: &Args, out: &mut dyn Write) -> anyhow::Result<ExitCode> {
     if !(args.tick_ms.is_finite() && args.tick_ms > 0.0) {
         anyhow::bail!("--tick-ms must be a positive number, not {}", args.tick_ms);
     }
-    let tick = Duration::try_from_secs_f64(args.tick_ms / 1e3)
-        .map_err(|_| anyhow!("--tick-ms {} is too long", args.tick_ms))?;
-    let bus_timing = match args.i2c_khz {
-        100 => I2cTiming::standard_mode(),
-        400 => I2cTiming::fast_mode(),
-        other => anyhow::bail!("--i2c-khz {other}: the plan check knows 100 and 400 kHz"),
-    };
-    let sensor = Acs712::new(args.acs712, args.vcc);
-    let plan = ScanPlan::new(
-        args.ads1115,
-        &args.channels,
-        DataRate::Sps860,
-        ScanMode::SingleShot,
-    )
-    .with_pga(args.pga)
-    .with_bus(bus_timing)
-    .with_sensor(sensor);
-    let checked = plan
-        .check(tick)
-        .context("the ADS1115 scan plan was refused")?;
-    match &args.i2c {
-        None => run_mock(args, checked, sensor, out),
-        Some(path) => run_hardware(args, path, checked, out),
+    if !matches!(args.i2c_khz, 100 | 400) {
+        anyhow::bail!(
+            "--i2c-khz {}: the plan check knows 100 and 400 kHz",
+            args.i2c_khz
+        );
     }
-}
-
-fn run_mock(
-    args: &Args,
-    checked: CheckedPlan,
-    sensor: Acs712,
-    out: &mut dyn Write,
-) -> anyhow::Result<ExitCode> {
-    let clock = if args.virtual_clock {
-        Clock::virtual_clock()
-    } else {
-        Clock::monotonic()
-    };
-    // On the virtual clock the bus charges its wire time, so ticks take as long as on hardware;
-    // on the real clock the mock answers at memory speed (sleeping 100 µs per transfer would
-    // mostly measure the host's sleep granularity).
-    let bus = if clock.is_virtual() {
-        MockBus::new().with_timing(clock.clone(), checked.plan().bus)
-    } else {
-        MockBus::new()
-    };
-    let model = Acs712Model::new(sensor.variant, sensor.vcc_v).with_datasheet_noise(1);
-    let mut chip = MockAds1115::new(clock.clone());
-    for (n, ch) in args.channels.iter().enumerate() {
-        let (p, neg) = ch.inputs();
-        let seeded = Acs712Model {
-            seed: n as u64 + 1,
-            ..model
-        };
-        chip.set_input(p, seeded.output(mock_current(n)));
-        if let Some(neg) = neg {
-            chip.set_input(neg, model.reference());
+    let run_for = Duration::try_from_secs_f64(args.seconds)
+        .map_err(|_| anyhow!("--seconds {} is too long", args.seconds))?;
+    let (config, what) = match &args.config {
+        Some(path) => (
+            RigConfig::load(path)?,
+            format!("the sensors of {}", path.display()),
+        ),
+        None => {
+            let config = RigConfig::parse(&config_text(args), Path::new("(rig sensors flags)"))
+                .context("the sensors the flags describe")?;
+            let what = match &args.i2c {
+                None => "built-in mock: ADS1115 and INA219 on one mock I2C bus".to_string(),
+                Some(p) => format!("{} (real chips)", p.display()),
+            };
+            (config, what)
         }
-    }
-    bus.attach(args.ads1115, chip).map_err(|e| anyhow!("{e}"))?;
-    // The INA219's shunt is in series with the first motor: two sensors, one current.
-    let ina = if args.no_ina219 {
-        None
-    } else {
-        let mock = MockIna219::new(clock.clone())
-            .with_current(mock_current(0), args.shunt_ohms)
-            .with_bus_voltage(Signal::constant(12.0));
-        bus.attach(args.ina219, mock).map_err(|e| anyhow!("{e}"))?;
-        Some(
-            Ina219::new(bus.clone(), args.ina219, args.shunt_ohms, 3.2)
-                .map_err(|e| anyhow!("{e}"))?,
-        )
     };
+    if config.wheels.is_empty() {
+        anyhow::bail!("no [[wheel]] to read a current from");
+    }
+    let virtual_time = args.virtual_clock.then_some(true);
+    let clock = daemon::clock_for(&config, virtual_time);
     writeln!(
         out,
-        "rig sensors: built-in mock: ADS1115 at 0x{:02X}{} on one mock I2C bus, {} clock",
-        args.ads1115,
-        if ina.is_some() {
-            format!(
-                " and INA219 at 0x{:02X} (in series with the {} motor)",
-                args.ina219, args.channels[0]
-            )
-        } else {
-            String::new()
-        },
+        "rig sensors: {what}, {} clock",
         if clock.is_virtual() {
             "virtual"
         } else {
             "real"
         }
     )?;
-    let truth = (0..args.channels.len()).map(mock_current).collect();
-    let scan = Ads1115Scan::new(bus, checked).map_err(|e| anyhow!("{e}"))?;
-    read_loop(args, &clock, scan, ina, Some(truth), out)
+    describe_sensors(&config, out)?;
+    let rig = daemon::open_rig(&config, clock.clone())?;
+    let mut tick_loop = TickLoop::open(
+        &config,
+        rig,
+        RecordOptions {
+            duration: Some(run_for),
+            virtual_time,
+            no_output: true,
+            ..RecordOptions::default()
+        },
+    )?;
+    let mut commander = ProfileCommander::new(CommandProfile::None)?;
+    let views: Vec<View> = config.wheels.iter().map(|w| view(&config, w)).collect();
+    let numbers: Vec<u32> = config.wheels.iter().map(|w| w.n).collect();
+    let mut stats: Vec<Stats> = views.iter().map(|_| Stats::default()).collect();
+    let mut seen: Vec<Option<u64>> = vec![None; views.len()];
+    let print_every = Duration::from_millis(args.print_ms.max(1));
+    let t0 = clock.now();
+    let mut next_print = t0 + print_every;
+    let mut ticks_in_line = 0u64;
+    while tick_loop.tick(&mut commander) == TickOutcome::Continue {
+        ticks_in_line += 1;
+        for (i, s) in tick_loop.latest().iter().enumerate() {
+            let Some(s) = s else { continue };
+            if seen[i] == Some(s.tick) {
+                continue;
+            }
+            seen[i] = Some(s.tick);
+            stats[i].n += 1;
+            if views[i].mock {
+                let err = s.value - test_current_a(numbers[i], s.host_time.as_secs_f64());
+                stats[i].sum_sq_err_a += err * err;
+                stats[i].worst_err_a = stats[i].worst_err_a.max(err.abs());
+            }
+        }
+        let now = clock.now();
+        if now >= next_print {
+            let mut line = format!("{:6.2} s ", now.saturating_sub(t0).as_secs_f64());
+            for (i, s) in tick_loop.latest().iter().enumerate() {
+                let v = &views[i];
+                match s {
+                    None => {
+                        let _ = write!(line, " │ {} (no sample yet)", v.label);
+                    }
+                    Some(s) => {
+                        let _ = write!(line, " │ {} {:6} {:+7.3} A", v.label, s.raw, s.value);
+                        if v.mock {
+                            let true_a = test_current_a(numbers[i], s.host_time.as_secs_f64());
+                            let _ = write!(line, " (mock {true_a:+7.3})");
+                        }
+                    }
+                }
+            }
+            writeln!(out, "{line} │ {ticks_in_line} ticks")?;
+            ticks_in_line = 0;
+            while next_print <= now {
+                next_print += print_every;
+            }
+        }
+    }
+    let summary = tick_loop.finish()?;
+    let timing = &summary.timing;
+    writeln!(
+        out,
+        "done: {:.2} s, {} ticks of {} ms, {} missed, lateness p99 {:.3} ms (max {:.3} ms), \
+         tick work p99 {:.3} ms, {} failed reads",
+        summary.duration.as_secs_f64(),
+        summary.ticks,
+        config.period.as_secs_f64() * 1e3,
+        timing.missed,
+        timing.lateness_p99.as_secs_f64() * 1e3,
+        timing.lateness_max.as_secs_f64() * 1e3,
+        timing.work_p99.as_secs_f64() * 1e3,
+        summary.drops.bus_errors
+    )?;
+    for (i, s) in stats.iter().enumerate() {
+        let v = &views[i];
+        if v.mock {
+            let rms = (s.sum_sq_err_a / s.n.max(1) as f64).sqrt();
+            writeln!(
+                out,
+                "  {}: {} samples; amps vs the mock's current: rms error {:.1} mA, worst {:.1} mA",
+                v.label,
+                s.n,
+                rms * 1e3,
+                s.worst_err_a * 1e3
+            )?;
+        } else {
+            writeln!(out, "  {}: {} samples", v.label, s.n)?;
+        }
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
-fn run_hardware(
-    args: &Args,
-    path: &std::path::Path,
-    checked: CheckedPlan,
-    out: &mut dyn Write,
-) -> anyhow::Result<ExitCode> {
-    #[cfg(target_os = "linux")]
-    {
-        // One handle per chip; the kernel's adapter lock serialises them.
-        let adc_bus = rig_drivers::i2c::open(path)?;
-        let ina = if args.no_ina219 {
-            None
-        } else {
-            let bus = rig_drivers::i2c::open(path)?;
-            Some(Ina219::new(bus, args.ina219, args.shunt_ohms, 3.2).map_err(|e| anyhow!("{e}"))?)
+/// The header: each ADS1115's sensors and scan plan against the tick, each INA219's
+/// calibration. The plan is checked here as the tick loop will, so a plan that does not fit
+/// is refused with what fits before anything is opened.
+fn describe_sensors(config: &RigConfig, out: &mut dyn Write) -> anyhow::Result<()> {
+    let tick_ms = config.period.as_secs_f64() * 1e3;
+    for (i, a) in config.ads1115.iter().enumerate() {
+        let Some(plan) = config.scan_plan(i) else {
+            continue;
         };
+        let checked = plan
+            .check(config.period)
+            .with_context(|| format!("the scan plan of ADS1115 `{}` was refused", a.name))?;
+        let p = checked.plan();
+        for c in &p.channels {
+            let Some(s) = c.sensor else { continue };
+            let (lo_a, hi_a) = s.covered_range_a(Wiring::of_channel(c.channel), p.pga);
+            writeln!(
+                out,
+                "  ACS712-{} on {} of {} at {:#04x} (±{} V, {} SPS {}), VCC {:.3} V: {:.1} mV/A, \
+                 {:.3} mA per LSB, range {:+.2}..{:+.2} A",
+                s.variant.suffix(),
+                c.channel,
+                a.name,
+                a.address,
+                p.pga.full_scale_v(),
+                p.data_rate.sps(),
+                match p.mode {
+                    rig_drivers::scan::ScanMode::SingleShot => "single-shot",
+                    rig_drivers::scan::ScanMode::Continuous => "continuous",
+                },
+                s.vcc_v,
+                s.sensitivity_v_per_a() * 1e3,
+                s.amps_per_lsb(p.pga) * 1e3,
+                lo_a.max(-s.variant.range_a()),
+                hi_a.min(s.variant.range_a())
+            )?;
+        }
         writeln!(
             out,
-            "rig sensors: {} (real chips), real clock",
-            path.display()
+            "  scan plan of {}: {}, {:.0} % of the {tick_ms} ms tick",
+            a.name,
+            checked.budget(),
+            checked.tick_fraction() * 100.0
         )?;
-        let scan = Ads1115Scan::new(adc_bus, checked).map_err(|e| anyhow!("{e}"))?;
-        read_loop(args, &Clock::monotonic(), scan, ina, None, out)
     }
-    #[cfg(not(target_os = "linux"))]
-    {
-        let _ = (args, checked, out);
-        anyhow::bail!(
-            "reading {} needs Linux i2c-dev; run without --i2c for the mock",
-            path.display()
-        )
+    for w in &config.wheels {
+        if let CurrentSensor::Ina219 {
+            address,
+            shunt_ohm,
+            max_current_a,
+            ..
+        } = w.current.clone()
+        {
+            let lsb_a = choose_current_lsb_ua(max_current_a) as f64 * 1e-6;
+            writeln!(
+                out,
+                "  INA219 at {address:#04x} (wheel {}): {shunt_ohm} Ω shunt, Cal {} ({:.0} µA \
+                 per LSB, up to {max_current_a:.2} A)",
+                w.n,
+                calibration_register(lsb_a, shunt_ohm),
+                lsb_a * 1e6
+            )?;
+        }
     }
+    Ok(())
 }
 
-/// Per-channel statistics over the run.
+/// Per-wheel statistics over the run.
 #[derive(Default)]
 struct Stats {
     n: u64,
     sum_sq_err_a: f64,
     worst_err_a: f64,
-}
-
-fn read_loop<A, B>(
-    args: &Args,
-    clock: &Clock,
-    mut scan: Ads1115Scan<A>,
-    mut ina: Option<Ina219<B>>,
-    mut truth: Option<Vec<Signal>>,
-    out: &mut dyn Write,
-) -> anyhow::Result<ExitCode>
-where
-    A: I2c,
-    B: I2c,
-{
-    let plan = scan.plan().clone();
-    let p = plan.plan();
-    let sensor = p.channels.first().and_then(|c| c.sensor);
-    let names: Vec<String> = p.channels.iter().map(|c| c.channel.to_string()).collect();
-    if let Some(s) = sensor {
-        let wiring = p
-            .channels
-            .first()
-            .map_or(Wiring::SingleEnded, |c| Wiring::of_channel(c.channel));
-        let (lo_a, hi_a) = s.covered_range_a(wiring, p.pga);
-        writeln!(
-            out,
-            "  ACS712-{} on {} (±{} V, {} SPS single-shot), VCC {:.3} V: {:.1} mV/A, {:.3} mA per \
-             LSB, range {:+.2}..{:+.2} A",
-            s.variant.suffix(),
-            names.join(", "),
-            p.pga.full_scale_v(),
-            p.data_rate.sps(),
-            s.vcc_v,
-            s.sensitivity_v_per_a() * 1e3,
-            s.amps_per_lsb(p.pga) * 1e3,
-            lo_a.max(-s.variant.range_a()),
-            hi_a.min(s.variant.range_a())
-        )?;
-    }
-    if let Some(ina) = &ina {
-        writeln!(
-            out,
-            "  INA219: {} Ω shunt, Cal {} ({:.0} µA per LSB, up to {:.2} A)",
-            ina.shunt_ohms(),
-            ina.calibration_bits(),
-            ina.current_lsb_a() * 1e6,
-            ina.max_current_a()
-        )?;
-    }
-    writeln!(
-        out,
-        "  scan plan: {}, {:.0} % of the {} ms tick",
-        plan.budget(),
-        plan.tick_fraction() * 100.0,
-        args.tick_ms
-    )?;
-    scan.start(clock).map_err(|e| anyhow!("{e}"))?;
-    let tick = plan.tick();
-    let print_every = Duration::from_millis(args.print_ms.max(1));
-    let run_for = Duration::try_from_secs_f64(args.seconds)
-        .map_err(|_| anyhow!("--seconds {} is too long", args.seconds))?;
-    let end = clock.now().saturating_add(run_for);
-    let t0 = clock.now();
-    let conversion = p.startup.min(Duration::from_micros(25)) + p.data_rate.conversion_time(1.0);
-    let mut stats: Vec<Stats> = p.channels.iter().map(|_| Stats::default()).collect();
-    let (mut ticks, mut late, mut ticks_in_line) = (0u64, 0u64, 0u64);
-    let mut next_print = t0 + print_every;
-    let mut deadline = t0;
-    let mut longest = Duration::ZERO;
-    let mut last_ina = None;
-    while clock.now() < end {
-        deadline += tick;
-        clock.sleep_until(deadline);
-        let readings = scan.read_tick(clock).map_err(|e| anyhow!("{e}"))?.to_vec();
-        if let Some(ina) = ina.as_mut() {
-            if let Some(m) = ina.read().map_err(|e| anyhow!("{e}"))? {
-                last_ina = Some(m);
-            }
-        }
-        ticks += 1;
-        ticks_in_line += 1;
-        let now = clock.now();
-        longest = longest.max(now.saturating_sub(deadline));
-        if now > deadline + tick {
-            // A missed tick is counted, never hidden; catch up to the next deadline ahead.
-            late += 1;
-            let behind = (now - deadline).as_nanos() / tick.as_nanos().max(1);
-            deadline += tick * u32::try_from(behind).unwrap_or(u32::MAX);
-        }
-        let mut line = format!("{:6.2} s ", (now - t0).as_secs_f64());
-        for (i, r) in readings.iter().enumerate() {
-            let amps = r.current_a.unwrap_or(f64::NAN);
-            line += &format!(" │ {} {:6} {:+7.3} A", names[i], r.code, amps);
-            if let Some(t) = truth.as_mut() {
-                let true_a = t[i].value_at(r.started_at + conversion);
-                let err = amps - true_a;
-                stats[i].n += 1;
-                stats[i].sum_sq_err_a += err * err;
-                stats[i].worst_err_a = stats[i].worst_err_a.max(err.abs());
-                line += &format!(" (mock {:+7.3})", true_a);
-            }
-            if r.clipped {
-                line += " CLIPPED";
-            }
-        }
-        if let Some(m) = &last_ina {
-            line += &format!(
-                " │ INA219 shunt {:5} bus {:4}: {:6.3} A {:6.3} V",
-                m.shunt_raw, m.bus_raw, m.current_a, m.bus_voltage_v
-            );
-        }
-        if now >= next_print {
-            writeln!(out, "{line} │ {ticks_in_line} ticks")?;
-            ticks_in_line = 0;
-            next_print += print_every;
-        }
-    }
-    writeln!(
-        out,
-        "done: {:.2} s, {ticks} ticks of {} ms, {late} missed (longest tick {:.2} ms; the ADS1115 \
-         scan is planned at {:.2} ms at worst{})",
-        (clock.now() - t0).as_secs_f64(),
-        args.tick_ms,
-        longest.as_secs_f64() * 1e3,
-        plan.budget().scan.as_secs_f64() * 1e3,
-        if ina.is_some() {
-            ", the INA219 reads come on top"
-        } else {
-            ""
-        }
-    )?;
-    if truth.is_some() {
-        let noise_a = sensor.map_or(0.0, |s| 0.021 / 6.0 / s.sensitivity_v_per_a());
-        for (i, s) in stats.iter().enumerate() {
-            let rms = (s.sum_sq_err_a / s.n.max(1) as f64).sqrt();
-            writeln!(
-                out,
-                "  {}: amps vs the mock's current: rms error {:.1} mA, worst {:.1} mA \
-                 (ACS712 noise alone: {:.1} mA rms)",
-                names[i],
-                rms * 1e3,
-                s.worst_err_a * 1e3,
-                noise_a * 1e3
-            )?;
-        }
-    }
-    Ok(ExitCode::SUCCESS)
 }
 
 #[cfg(test)]
@@ -494,6 +518,15 @@ mod tests {
         assert!(text.contains("2 of these channels fit"), "{text}");
     }
 
+    /// The `rms error` figure of a summary line.
+    fn rms_ma(line: &str) -> f64 {
+        line.split("rms error ")
+            .nth(1)
+            .and_then(|r| r.split(' ').next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no rms error in {line:?}"))
+    }
+
     #[test]
     fn mock_run_prints_lines_and_recovers_the_current() {
         let a = parse(&["--seconds", "2", "--virtual-clock"]).unwrap();
@@ -501,12 +534,12 @@ mod tests {
         assert_eq!(run_with(&a, &mut out).unwrap(), ExitCode::SUCCESS);
         let text = String::from_utf8(out).unwrap();
         let lines: Vec<&str> = text.lines().collect();
-        // Header (4 lines), a line per 0.5 s, the summary and one line per channel.
-        assert_eq!(
-            lines.iter().filter(|l| l.ends_with("ticks")).count(),
-            4,
-            "{text}"
-        );
+        // A line per 0.5 s, each naming the three wheels.
+        let rows: Vec<&&str> = lines.iter().filter(|l| l.ends_with("ticks")).collect();
+        assert_eq!(rows.len(), 4, "{text}");
+        assert!(rows
+            .iter()
+            .all(|l| l.contains("w1 A0") && l.contains("w2 A1") && l.contains("w3 INA219@0x40")));
         assert!(
             lines
                 .iter()
@@ -514,23 +547,44 @@ mod tests {
             "{text}"
         );
         assert!(text.contains("Cal 4096"), "{text}");
-        for ch in ["AIN0", "AIN1"] {
+        assert!(
+            text.contains("3.683 ms per scan, 74 % of the 5 ms tick"),
+            "{text}"
+        );
+        // Through the tick loop, every tick gives every wheel a sample; the ACS712 path is within
+        // an ADS1115 step (0.68 mA) rms of the mock's current, the INA219 within 3 of its
+        // 100 µA steps plus its conversion's averaging of a moving current.
+        for (label, bound_ma) in [("w1 A0", 1.0), ("w2 A1", 1.0), ("w3 INA219@0x40", 3.0)] {
             let summary = lines
                 .iter()
-                .find(|l| l.trim_start().starts_with(&format!("{ch}: amps")))
-                .unwrap();
-            // rms error ≈ the sensor noise (18.9 mA for the 05B): well under 30 mA.
-            let rms: f64 = summary
-                .split("rms error ")
-                .nth(1)
-                .unwrap()
-                .split(' ')
-                .next()
-                .unwrap()
-                .parse()
-                .unwrap();
-            assert!(rms > 10.0 && rms < 30.0, "{summary}");
+                .find(|l| l.trim_start().starts_with(&format!("{label}: 400 samples")))
+                .unwrap_or_else(|| panic!("no 400-sample summary for {label}: {text}"));
+            let rms = rms_ma(summary);
+            assert!(rms < bound_ma, "{summary}");
         }
+    }
+
+    #[test]
+    fn a_rig_config_reads_every_sensor_of_the_rig_with_its_modules_stopped() {
+        let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/mock-sensors.toml");
+        let a = parse(&["--config", config, "--seconds", "1", "--virtual-clock"]).unwrap();
+        let mut out = Vec::new();
+        assert_eq!(run_with(&a, &mut out).unwrap(), ExitCode::SUCCESS);
+        let text = String::from_utf8(out).unwrap();
+        assert!(text.contains("the sensors of"), "{text}");
+        assert!(
+            text.contains("done: 1.00 s, 200 ticks of 5 ms, 0 missed"),
+            "{text}"
+        );
+        for label in ["w1 A0: 200 samples", "w2 INA219@0x40: 200 samples"] {
+            let line = text
+                .lines()
+                .find(|l| l.trim_start().starts_with(label))
+                .unwrap_or_else(|| panic!("no {label}: {text}"));
+            assert!(rms_ma(line) < 3.0, "{line}");
+        }
+        // The file names the chips: the flags that describe chips conflict with it.
+        assert!(parse(&["--config", config, "--channels", "a0"]).is_err());
     }
 
     #[test]

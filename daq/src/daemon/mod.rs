@@ -127,6 +127,9 @@ pub struct RecordOptions {
     /// recorded until a recording is attached ([`TickLoop::attach_recording`]); the terminal
     /// UI starts this way.
     pub start_idle: bool,
+    /// Never record (`rig sensors`): no output folder is made or salvaged, and
+    /// [`TickLoop::attach_recording`] refuses every recording. Implies `start_idle`.
+    pub no_output: bool,
 }
 
 /// Seconds between two `/daq/timing` and `/link/*/health` records (and progress log lines).

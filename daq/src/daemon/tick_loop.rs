@@ -120,11 +120,15 @@ impl TickLoop {
             .out_dir
             .clone()
             .unwrap_or_else(|| config.output_dir.clone());
-        std::fs::create_dir_all(&out_dir).map_err(|error| DaemonError::OutputDir {
-            path: out_dir.clone(),
-            error,
-        })?;
-        let recovered = recover_unfinished(&out_dir)?;
+        let recovered = if options.no_output {
+            Vec::new()
+        } else {
+            std::fs::create_dir_all(&out_dir).map_err(|error| DaemonError::OutputDir {
+                path: out_dir.clone(),
+                error,
+            })?;
+            recover_unfinished(&out_dir)?
+        };
         // The stream first, before any file exists.
         let stream = if options.stream && config.stream.enabled {
             let socket = options
@@ -149,7 +153,7 @@ impl TickLoop {
         };
         let clock = rig.clock.clone();
         let maker = RecordingMaker::new(config, &options, clock.clone(), virtual_time, out_dir);
-        let (writer, path) = if options.start_idle {
+        let (writer, path) = if options.start_idle || options.no_output {
             (None, PathBuf::new())
         } else {
             let recording = maker.create(options.file_name.as_deref(), &[], &[])?;
@@ -251,9 +255,9 @@ impl TickLoop {
 
     /// Record from the next tick into `recording` (made by [`TickLoop::recording_maker`] on
     /// another thread, so the tick thread does no file I/O). Hands it back when a recording is
-    /// already attached.
+    /// already attached, or the loop was opened with [`RecordOptions::no_output`].
     pub fn attach_recording(&mut self, recording: Recording) -> Result<(), Box<Recording>> {
-        if self.writer.is_some() {
+        if self.writer.is_some() || self.options.no_output {
             return Err(Box::new(recording));
         }
         self.path = recording.path().to_path_buf();
