@@ -21,7 +21,7 @@
 use std::time::Duration;
 
 use crate::config::CommandProfile;
-use crate::sample::Sample;
+use crate::sample::{BodyState, Sample};
 
 /// What one wheel's drive module is told to do for one tick.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -76,6 +76,12 @@ pub trait Commander: Send {
     /// What the commander is doing at a tick, for progress lines ("straight 2 of 4"); `None`
     /// when it has nothing to say.
     fn describe(&self, _tick: &TickContext) -> Option<String> {
+        None
+    }
+
+    /// The body state the commander's model has at a tick (a HIL replay's pose and twist),
+    /// recorded on `/model/pose` and `/model/twist`; `None` when it has no model.
+    fn body(&self, _tick: &TickContext) -> Option<BodyState> {
         None
     }
 }

@@ -1,8 +1,9 @@
 //! Reading rig's MCAP recordings back.
 //!
 //! [`read`] returns everything in a file as rig's own types: the [`Sample`]s of every
-//! `/wheel/<n>/<quantity>` topic, the `/daq/timing`, `/daq/gaps`, `/link/<module>/health` and
-//! `/link/<module>/clock` records, the metadata and the attachments. It reads the file front to back, so it also reads an
+//! `/wheel/<n>/<quantity>` topic, the `/daq/timing`, `/daq/gaps`, `/daq/events`,
+//! `/link/<module>/health`, `/link/<module>/clock`, `/model/pose` and `/model/twist` records, the
+//! metadata and the attachments. It reads the file front to back, so it also reads an
 //! unfinished file (a killed recorder) up to its last complete chunk, and says so in
 //! [`Recording::end`]. [`for_each`] streams the same items one by one, for files too long to
 //! hold in memory.
@@ -23,10 +24,10 @@ use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use crate::error::{Error, Result};
 use crate::recorder::schema::{
-    self, ClockRecord, EventRecord, GapRecord, HealthRecord, TimingRecord,
+    self, ClockRecord, EventRecord, GapRecord, HealthRecord, PoseRecord, TimingRecord, TwistRecord,
 };
 use crate::recorder::SessionAttachment;
-use crate::sample::{Sample, Topic};
+use crate::sample::{BodyState, Sample, Topic};
 
 /// How the data section of a file ended.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -56,6 +57,10 @@ pub struct Recording {
     pub health: Vec<(String, HealthRecord)>,
     /// `/link/<module>/clock` records with their module name.
     pub clock: Vec<(String, ClockRecord)>,
+    /// `/model/pose` records (a HIL run's model), in file order.
+    pub pose: Vec<PoseRecord>,
+    /// `/model/twist` records, in file order.
+    pub twist: Vec<TwistRecord>,
     /// Metadata records by name (`rig`: version, host, ...).
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
     /// Attachments (the config, calibrations, ...).
@@ -70,6 +75,16 @@ impl Recording {
     /// The samples of one topic, in file order.
     pub fn samples_of(&self, topic: Topic) -> impl Iterator<Item = &Sample> + '_ {
         self.samples.iter().filter(move |s| s.topic == topic)
+    }
+
+    /// The model's body state per tick: each `/model/pose` joined with the `/model/twist` of
+    /// its tick (a pose without one is left out).
+    pub fn body(&self) -> Vec<BodyState> {
+        let twists: HashMap<u64, &TwistRecord> = self.twist.iter().map(|t| (t.tick, t)).collect();
+        self.pose
+            .iter()
+            .filter_map(|p| Some(schema::body_state(p, twists.get(&p.tick)?)))
+            .collect()
     }
 
     /// An attachment's bytes by name.
@@ -88,6 +103,8 @@ enum Kind {
     Timing,
     Gap,
     Event,
+    Pose,
+    Twist,
     Health(String),
     Clock(String),
     Other,
@@ -105,6 +122,12 @@ fn kind_of(topic: &str) -> Kind {
     }
     if topic == schema::EVENTS_TOPIC {
         return Kind::Event;
+    }
+    if topic == schema::POSE_TOPIC {
+        return Kind::Pose;
+    }
+    if topic == schema::TWIST_TOPIC {
+        return Kind::Twist;
     }
     let Some((module, leaf)) = topic.strip_prefix("/link/").and_then(|r| r.split_once('/')) else {
         return Kind::Other;
@@ -127,6 +150,10 @@ pub enum Item {
     Gap(GapRecord),
     /// A `/daq/events` record.
     Event(EventRecord),
+    /// A `/model/pose` record.
+    Pose(PoseRecord),
+    /// A `/model/twist` record.
+    Twist(TwistRecord),
     /// A `/link/<module>/health` record with its module name.
     Health(String, HealthRecord),
     /// A `/link/<module>/clock` record with its module name.
@@ -178,6 +205,8 @@ pub fn for_each(path: impl AsRef<Path>, mut visit: impl FnMut(Item) -> Result<()
                     Kind::Timing => Item::Timing(serde_json::from_slice(&data).map_err(json)?),
                     Kind::Gap => Item::Gap(serde_json::from_slice(&data).map_err(json)?),
                     Kind::Event => Item::Event(serde_json::from_slice(&data).map_err(json)?),
+                    Kind::Pose => Item::Pose(serde_json::from_slice(&data).map_err(json)?),
+                    Kind::Twist => Item::Twist(serde_json::from_slice(&data).map_err(json)?),
                     Kind::Health(m) => {
                         Item::Health(m.clone(), serde_json::from_slice(&data).map_err(json)?)
                     }
@@ -221,6 +250,14 @@ pub fn read(path: impl AsRef<Path>) -> Result<Recording> {
             Item::Event(e) => {
                 rec.events.push(e);
                 schema::EVENTS_TOPIC.to_string()
+            }
+            Item::Pose(p) => {
+                rec.pose.push(p);
+                schema::POSE_TOPIC.to_string()
+            }
+            Item::Twist(t) => {
+                rec.twist.push(t);
+                schema::TWIST_TOPIC.to_string()
             }
             Item::Health(m, h) => {
                 let topic = schema::health_topic(&m);
@@ -340,6 +377,8 @@ mod tests {
         assert!(matches!(kind_of("/wheel/1/current"), Kind::Sample(t) if t.wheel == 1));
         assert!(matches!(kind_of("/daq/timing"), Kind::Timing));
         assert!(matches!(kind_of("/daq/gaps"), Kind::Gap));
+        assert!(matches!(kind_of("/model/pose"), Kind::Pose));
+        assert!(matches!(kind_of("/model/twist"), Kind::Twist));
         assert!(matches!(kind_of("/link/front_left/health"), Kind::Health(m) if m == "front_left"));
         assert!(matches!(kind_of("/link/a/b/health"), Kind::Other));
         assert!(matches!(kind_of("/link/m1/clock"), Kind::Clock(m) if m == "m1"));

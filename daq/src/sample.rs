@@ -174,6 +174,31 @@ pub struct Sample {
     pub unit: Unit,
 }
 
+/// The model's body at one tick, as a HIL replay simulates it: the pose in the world frame
+/// (`/model/pose`) and the twist in the body frame (`/model/twist`).
+///
+/// The world frame is the path's: the robot starts at the origin heading along +x, angles
+/// counter-clockwise. The body frame has x forward and y to the left.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BodyState {
+    /// The tick it belongs to.
+    pub tick: u64,
+    /// Host time on the rig's clock of the tick.
+    pub host_time: Duration,
+    /// Position along the world x axis, m.
+    pub x_m: f64,
+    /// Position along the world y axis, m.
+    pub y_m: f64,
+    /// Heading, rad (counter-clockwise from +x).
+    pub heading_rad: f64,
+    /// Forward speed (body x), m/s.
+    pub vx_m_s: f64,
+    /// Sideways speed (body y, to the left), m/s.
+    pub vy_m_s: f64,
+    /// Turn rate, rad/s (counter-clockwise).
+    pub omega_rad_s: f64,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

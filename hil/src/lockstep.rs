@@ -16,7 +16,7 @@ use std::time::Duration;
 use rig_daq::command::{Commander, TickContext, WheelCommand};
 use rig_daq::config::{CommandProfile, RigConfig};
 use rig_daq::daemon::mock::MockPlants;
-use rig_daq::sample::{Quantity, Sample, Topic, Unit};
+use rig_daq::sample::{BodyState, Quantity, Sample, Topic, Unit};
 
 use crate::kinematics::{Kinematics, Mobility, Twist};
 use crate::mock_robot::{MockRobot, MockRobotOptions};
@@ -47,6 +47,9 @@ pub struct Replay {
     /// Row k: the simulated module current of tick k per column, A; empty when the source
     /// gave none.
     pub simulated_a: Vec<Vec<Scalar>>,
+    /// Row k: the model's body at tick k, `[x m, y m, heading rad, vx m/s, vy m/s, ω rad/s]`
+    /// (world pose, body twist); empty when the source has no model (a CSV).
+    pub body: Vec<[Scalar; 6]>,
     /// The path's moves (for progress and the report's segments); may be empty.
     pub moves: Vec<ReplayMove>,
     /// Where it came from (`model hil/params/diff4.toml on square`, `csv run.csv`).
@@ -76,6 +79,7 @@ impl Replay {
         let ticks = (end_s / period_s).floor() as usize + 1;
         let mut commands = Vec::with_capacity(ticks);
         let mut simulated_a = Vec::with_capacity(ticks);
+        let mut body = Vec::with_capacity(ticks);
         for k in 0..ticks {
             let t = k as Scalar * period_s;
             let (i, f) = locate(&series.time_s, t);
@@ -100,6 +104,7 @@ impl Replay {
                     .map(|w| lerp(&w.current_a, i, f))
                     .collect(),
             );
+            body.push(body_at(series, i, f));
         }
         let moves = trajectory
             .moves
@@ -114,6 +119,7 @@ impl Replay {
             wheels: wheel_bytes(wheels)?,
             commands,
             simulated_a,
+            body,
             moves,
             origin: format!("model {} on {}", series.configuration, series.path),
         })
@@ -142,6 +148,25 @@ impl Replay {
             .find(|(_, m)| (m.first_tick..m.first_tick + m.ticks).contains(&tick))
             .map(|(i, m)| (i + 1, m))
     }
+}
+
+/// The model's pose and twist between samples `i` and `i + 1` of `series`, at fraction `f`.
+fn body_at(series: &Series, i: usize, f: Scalar) -> [Scalar; 6] {
+    let at = |v: &[Twist], c: usize| match (v.get(i), v.get(i + 1)) {
+        (Some(a), Some(b)) => a[c] + (b[c] - a[c]) * f,
+        (Some(a), None) => a[c],
+        _ => 0.0,
+    };
+    // The heading is continuous in the series (it is integrated, not wrapped), so it
+    // interpolates as the others do.
+    [
+        at(&series.pose_world, 0),
+        at(&series.pose_world, 1),
+        at(&series.pose_world, 2),
+        at(&series.twist_body, 0),
+        at(&series.twist_body, 1),
+        at(&series.twist_body, 2),
+    ]
 }
 
 /// Index and fraction of `t` in increasing `times` (clamped to the ends).
@@ -206,6 +231,20 @@ impl Commander for Replay {
 
     fn finished(&self, tick: &TickContext) -> bool {
         tick.index + 1 >= self.len() as u64
+    }
+
+    fn body(&self, tick: &TickContext) -> Option<BodyState> {
+        let b = self.body.get(usize::try_from(tick.index).ok()?)?;
+        Some(BodyState {
+            tick: tick.index,
+            host_time: tick.host_time,
+            x_m: b[0],
+            y_m: b[1],
+            heading_rad: b[2],
+            vx_m_s: b[3],
+            vy_m_s: b[4],
+            omega_rad_s: b[5],
+        })
     }
 
     fn describe(&self, tick: &TickContext) -> Option<String> {
@@ -556,6 +595,7 @@ pub fn replay_from_csv_str(
         wheels: wheel_bytes(wheels)?,
         commands,
         simulated_a,
+        body: Vec::new(),
         moves: Vec::new(),
         origin: format!("csv {}", path.display()),
     })

@@ -11,7 +11,7 @@ use rig_daq::daemon::{self, RecordOptions, RecordSummary, TickLoop, TickOutcome}
 use rig_daq::recorder::SessionAttachment;
 
 use rig_daq::command::{Commander, TickContext, WheelCommand};
-use rig_daq::sample::Sample;
+use rig_daq::sample::{BodyState, Sample};
 
 use crate::lockstep::{mock_plants, replay_from_csv, Replay, ReplayMove};
 use crate::mock_robot::{MockRobot, MockRobotOptions};
@@ -230,6 +230,10 @@ impl Commander for Watched<'_> {
 
     fn describe(&self, tick: &TickContext) -> Option<String> {
         self.replay.describe(tick)
+    }
+
+    fn body(&self, tick: &TickContext) -> Option<BodyState> {
+        self.replay.body(tick)
     }
 }
 

@@ -108,6 +108,8 @@ fn a_csv_of_commands_made_by_a_script_replays_and_is_recorded() {
     assert!((cmd[100].value - (-1.0)).abs() < 1e-9, "{}", cmd[100].value);
     assert!((cmd[400].value - (-4.0)).abs() < 1e-9, "{}", cmd[400].value);
     assert!(rec.attachment("replay.csv").is_some());
+    // A CSV carries no model: nothing on /model/pose or /model/twist.
+    assert!(rec.pose.is_empty() && rec.twist.is_empty());
     // The mock robot turned: the right wheel (−w) and left (+w) spin it on the spot.
     let cur: Vec<_> = rec.samples_of(Topic::new(1, Quantity::Current)).collect();
     assert!(cur.len() > 790);
@@ -347,4 +349,51 @@ fn an_mcap_recording_and_the_same_data_as_csv_give_the_same_figures() {
     }
     // And the figures are a real comparison, not two empty ones.
     assert!(a[0].1.abs() > 1e-4, "lag {}", a[0].1);
+}
+
+#[test]
+fn a_model_replay_records_the_models_pose_and_twist_every_tick() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = run(rig()
+        .args(["hil", "run", "--virtual-time", "--no-analyze", "--config"])
+        .arg(repo("configs/mock-diff2.toml"))
+        .arg("--out")
+        .arg(dir.path()));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let rec = reader::read(file_of(&stdout)).unwrap();
+    let commands = rec.samples_of(Topic::new(1, Quantity::Command)).count();
+    let body = rec.body();
+    // One pose and one twist per tick, stamped with the tick, as the commands are.
+    assert_eq!(rec.pose.len(), commands);
+    assert_eq!(body.len(), commands);
+    assert!(body.iter().enumerate().all(|(k, b)| b.tick == k as u64));
+    // diff2's square: out along +x, three quarter turns to the left, back to the start.
+    let max_x = body.iter().map(|b| b.x_m).fold(f64::MIN, f64::max);
+    let max_y = body.iter().map(|b| b.y_m).fold(f64::MIN, f64::max);
+    assert!((max_x - 1.0).abs() < 0.03, "max x {max_x}");
+    assert!((max_y - 1.0).abs() < 0.03, "max y {max_y}");
+    let last = body.last().unwrap();
+    assert!(last.x_m.hypot(last.y_m) < 0.03, "{last:?}");
+    let turned = last.heading_rad - 3.0 * std::f64::consts::FRAC_PI_2;
+    assert!(turned.abs() < 0.03, "{last:?}");
+    // A differential drive never moves sideways; it turns counter-clockwise here (the body's
+    // dynamics overshoot a little as a turn ends: a few % of the turn rate backwards).
+    assert!(body.iter().all(|b| b.vy_m_s.abs() < 1e-9));
+    let max_omega = body.iter().map(|b| b.omega_rad_s).fold(f64::MIN, f64::max);
+    let min_omega = body.iter().map(|b| b.omega_rad_s).fold(f64::MAX, f64::min);
+    assert!(max_omega > 0.5, "{max_omega}");
+    assert!(min_omega > -0.1 * max_omega, "{min_omega} vs {max_omega}");
+    // The pose is the integral of the twist (world frame): rebuild x and y from it.
+    let dt = 0.005;
+    let (mut x, mut y) = (0.0, 0.0);
+    for w in body.windows(2) {
+        let h = 0.5 * (w[0].heading_rad + w[1].heading_rad);
+        let v = 0.5 * (w[0].vx_m_s + w[1].vx_m_s);
+        x += v * h.cos() * dt;
+        y += v * h.sin() * dt;
+    }
+    assert!(
+        (x - last.x_m).abs() < 0.01 && (y - last.y_m).abs() < 0.01,
+        "({x}, {y}) vs {last:?}"
+    );
 }

@@ -19,7 +19,7 @@ use rig_daq::daemon::{
     DaemonError, RecordOptions, RecordSummary, Recording, RecordingMaker, Rig, StopCause, TickLoop,
     TickOutcome,
 };
-use rig_daq::sample::{Quantity, Sample};
+use rig_daq::sample::{BodyState, Quantity, Sample};
 use rig_hil::lockstep::{OpenLoop, Replay};
 
 use crate::update::{Chunk, Link, Motors, Status, Timing, Update};
@@ -550,6 +550,19 @@ impl Commander for Bench {
                 replay.describe(&Self::shifted(cx, *first_tick, self.period))
             }
             Mode::Hil { .. } => Some("HIL run about to start".into()),
+        }
+    }
+
+    fn body(&self, cx: &TickContext) -> Option<BodyState> {
+        match &self.mode {
+            Mode::Hil { replay, first_tick } if cx.index >= *first_tick => {
+                // The replay's tick k is the loop's tick first_tick + k: stamped with the loop's.
+                let mut b = replay.body(&Self::shifted(cx, *first_tick, self.period))?;
+                b.tick = cx.index;
+                b.host_time = cx.host_time;
+                Some(b)
+            }
+            _ => None,
         }
     }
 }

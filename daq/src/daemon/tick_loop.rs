@@ -20,7 +20,7 @@ use super::{Recovered, SNAPSHOTS_PER_S, STATS_EVERY_S};
 use crate::command::{Commander, TickContext, WheelCommand};
 use crate::config::RigConfig;
 use crate::recorder::schema::LinkHealth;
-use crate::sample::{Quantity, Sample, Topic};
+use crate::sample::{BodyState, Quantity, Sample, Topic};
 use crate::scheduler::{Scheduler, SchedulerOptions, Tick};
 use crate::source::SourceError;
 use crate::stream::{Message, Publisher, Snapshot, StreamServer, WheelSnapshot};
@@ -283,6 +283,7 @@ impl TickLoop {
             health: health(&self.rig),
             clock: clocks(&self.rig),
             events,
+            body: None,
             closing: true,
         });
         Some(Recording {
@@ -394,6 +395,7 @@ impl TickLoop {
             None => return TickOutcome::Stopped(StopCause::WriterFailed),
         };
         commander.command(&cx, &mut self.commands, &mut samples);
+        let body = commander.body(&cx);
         if let Some(d) = commander.describe(&cx) {
             if self.last_described.as_deref() != Some(d.as_str()) {
                 tracing::info!(tick = tick.index, "{d}");
@@ -412,7 +414,7 @@ impl TickLoop {
         if commander.finished(&cx) {
             self.stop.get_or_insert(StopCause::Finished);
         }
-        self.hand_off(&tick, t, samples);
+        self.hand_off(&tick, t, samples, body);
         self.scheduler.tick_done();
         TickOutcome::Continue
     }
@@ -573,7 +575,13 @@ impl TickLoop {
         }
     }
 
-    fn hand_off(&mut self, tick: &Tick, t: Duration, samples: Vec<Sample>) {
+    fn hand_off(
+        &mut self,
+        tick: &Tick,
+        t: Duration,
+        samples: Vec<Sample>,
+        body: Option<BodyState>,
+    ) {
         // The last tick's statistics are `finish`'s, written once (after the motors stop).
         let last = self.stop.is_some()
             || self
@@ -601,6 +609,7 @@ impl TickLoop {
                 Vec::new()
             },
             events: std::mem::take(&mut self.events),
+            body,
             closing: false,
         };
         let Some(writer) = self.writer.as_mut() else {
@@ -738,6 +747,7 @@ impl TickLoop {
             health: if fresh { health(rig) } else { Vec::new() },
             clock: if fresh { clocks(rig) } else { Vec::new() },
             events,
+            body: None,
             closing: true,
         };
         let clocks = clocks(rig);

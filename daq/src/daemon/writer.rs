@@ -16,7 +16,7 @@ use std::time::Duration;
 use crate::error::Error;
 use crate::recorder::schema::LinkHealth;
 use crate::recorder::{Recorder, Summary};
-use crate::sample::Sample;
+use crate::sample::{BodyState, Sample};
 use crate::scheduler::{Gap, TimingStats};
 use crate::timesync::ClockEstimate;
 
@@ -31,6 +31,8 @@ pub(super) struct Batch {
     pub clock: Vec<(String, ClockEstimate)>,
     /// Events (`kind`, `text`) at this tick: moves, marks, the stop's cause.
     pub events: Vec<(String, String)>,
+    /// The commander's model at this tick (`/model/pose`, `/model/twist`).
+    pub body: Option<BodyState>,
     /// The closing statistics after the last tick: written into the file being written, never
     /// the reason for a flush or a new file.
     pub closing: bool,
@@ -183,6 +185,9 @@ pub(super) fn write_batch(rec: &mut Recorder, batch: &Batch) -> Result<(), Error
     }
     for s in &batch.samples {
         rec.write(s)?;
+    }
+    if let Some(body) = &batch.body {
+        rec.write_body(body)?;
     }
     if let Some(stats) = &batch.timing {
         rec.write_timing(batch.tick, stats)?;

@@ -72,7 +72,7 @@ use mcap::records::MessageHeader;
 use rig_clock::Clock;
 
 use crate::error::{Error, Result};
-use crate::sample::{Quantity, Sample};
+use crate::sample::{BodyState, Quantity, Sample};
 use crate::scheduler::{Gap, TimingStats};
 use crate::timesync::ClockEstimate;
 use file::{Track, TrackedFile};
@@ -88,6 +88,8 @@ struct Schemas {
     health: u16,
     clock: u16,
     event: u16,
+    pose: u16,
+    twist: u16,
 }
 
 /// The file being written.
@@ -277,6 +279,19 @@ impl Recorder {
         let schema = self.file()?.schemas.event;
         let channel = self.topic_channel(schema, schema::EVENTS_TOPIC.to_string(), None)?;
         self.write_json(channel, now, &record)
+    }
+
+    /// Record the model's body state on `/model/pose` and `/model/twist` (their channels are
+    /// added with the first one).
+    pub fn write_body(&mut self, body: &BodyState) -> Result<()> {
+        let (pose, twist) = {
+            let f = self.file()?;
+            (f.schemas.pose, f.schemas.twist)
+        };
+        let channel = self.topic_channel(pose, schema::POSE_TOPIC.to_string(), None)?;
+        self.write_json(channel, body.host_time, &schema::PoseRecord::of(body))?;
+        let channel = self.topic_channel(twist, schema::TWIST_TOPIC.to_string(), None)?;
+        self.write_json(channel, body.host_time, &schema::TwistRecord::of(body))
     }
 
     /// The channel of a `/link/<module>/…` topic, added on first use.

@@ -83,6 +83,16 @@ impl Recorder {
                     "jsonschema",
                     schema::EVENT_JSON_SCHEMA.as_bytes(),
                 )?,
+                pose: writer.add_schema(
+                    "rig.Pose2D",
+                    "jsonschema",
+                    schema::POSE_JSON_SCHEMA.as_bytes(),
+                )?,
+                twist: writer.add_schema(
+                    "rig.Twist2D",
+                    "jsonschema",
+                    schema::TWIST_JSON_SCHEMA.as_bytes(),
+                )?,
             };
             let none = BTreeMap::new();
             let timing = writer.add_channel(schemas.timing, schema::TIMING_TOPIC, "json", &none)?;

@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use crate::sample::{Sample, Topic, Unit};
+use crate::sample::{BodyState, Sample, Topic, Unit};
 
 /// Schema name of the sample message.
 pub const SAMPLE_SCHEMA_NAME: &str = "rig_msgs/msg/Sample";
@@ -183,6 +183,90 @@ pub struct EventRecord {
 
 /// JSON Schema of [`EventRecord`].
 pub const EVENT_JSON_SCHEMA: &str = r#"{"title":"rig.Event","description":"Something that happened at a tick: a stop and its cause, a move of the path, a mark","type":"object","properties":{"tick":{"type":"integer"},"host_time_ns":{"type":"integer"},"kind":{"type":"string"},"text":{"type":"string"}},"required":["tick","host_time_ns","kind","text"]}"#;
+
+/// Topic of the model's pose in the world frame (a HIL run's simulated robot).
+pub const POSE_TOPIC: &str = "/model/pose";
+
+/// Topic of the model's twist in the body frame.
+pub const TWIST_TOPIC: &str = "/model/twist";
+
+/// A `/model/pose` message: where the model's robot is at a tick (world frame: the path's
+/// start at the origin, heading along +x, angles counter-clockwise).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PoseRecord {
+    /// The tick.
+    pub tick: u64,
+    /// Host time on the rig clock, ns.
+    pub host_time_ns: u64,
+    /// World x, m.
+    pub x_m: f64,
+    /// World y, m.
+    pub y_m: f64,
+    /// Heading, rad.
+    pub heading_rad: f64,
+}
+
+/// JSON Schema of [`PoseRecord`].
+pub const POSE_JSON_SCHEMA: &str = r#"{"title":"rig.Pose2D","description":"The model's robot at a tick, world frame: the path starts at the origin heading along +x, angles counter-clockwise","type":"object","properties":{"tick":{"type":"integer"},"host_time_ns":{"type":"integer"},"x_m":{"type":"number"},"y_m":{"type":"number"},"heading_rad":{"type":"number"}},"required":["tick","host_time_ns","x_m","y_m","heading_rad"]}"#;
+
+/// A `/model/twist` message: how the model's robot moves at a tick, body frame (x forward,
+/// y to the left).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TwistRecord {
+    /// The tick.
+    pub tick: u64,
+    /// Host time on the rig clock, ns.
+    pub host_time_ns: u64,
+    /// Forward speed, m/s.
+    pub vx_m_s: f64,
+    /// Sideways speed (to the left), m/s.
+    pub vy_m_s: f64,
+    /// Turn rate, rad/s (counter-clockwise).
+    pub omega_rad_s: f64,
+}
+
+/// JSON Schema of [`TwistRecord`].
+pub const TWIST_JSON_SCHEMA: &str = r#"{"title":"rig.Twist2D","description":"The model's robot's velocity at a tick, body frame: x forward, y to the left, turn rate counter-clockwise","type":"object","properties":{"tick":{"type":"integer"},"host_time_ns":{"type":"integer"},"vx_m_s":{"type":"number"},"vy_m_s":{"type":"number"},"omega_rad_s":{"type":"number"}},"required":["tick","host_time_ns","vx_m_s","vy_m_s","omega_rad_s"]}"#;
+
+impl PoseRecord {
+    /// The pose of `b`.
+    pub fn of(b: &BodyState) -> PoseRecord {
+        PoseRecord {
+            tick: b.tick,
+            host_time_ns: u64::try_from(b.host_time.as_nanos()).unwrap_or(u64::MAX),
+            x_m: b.x_m,
+            y_m: b.y_m,
+            heading_rad: b.heading_rad,
+        }
+    }
+}
+
+impl TwistRecord {
+    /// The twist of `b`.
+    pub fn of(b: &BodyState) -> TwistRecord {
+        TwistRecord {
+            tick: b.tick,
+            host_time_ns: u64::try_from(b.host_time.as_nanos()).unwrap_or(u64::MAX),
+            vx_m_s: b.vx_m_s,
+            vy_m_s: b.vy_m_s,
+            omega_rad_s: b.omega_rad_s,
+        }
+    }
+}
+
+/// The body state of a tick's pose and twist (the reader joins them by tick).
+pub fn body_state(pose: &PoseRecord, twist: &TwistRecord) -> BodyState {
+    BodyState {
+        tick: pose.tick,
+        host_time: Duration::from_nanos(pose.host_time_ns),
+        x_m: pose.x_m,
+        y_m: pose.y_m,
+        heading_rad: pose.heading_rad,
+        vx_m_s: twist.vx_m_s,
+        vy_m_s: twist.vy_m_s,
+        omega_rad_s: twist.omega_rad_s,
+    }
+}
 
 /// The topic of a link's health, `/link/<module>/health`.
 pub fn health_topic(module: &str) -> String {
@@ -391,6 +475,8 @@ mod tests {
             HEALTH_JSON_SCHEMA,
             CLOCK_JSON_SCHEMA,
             SAMPLE_JSON_SCHEMA,
+            POSE_JSON_SCHEMA,
+            TWIST_JSON_SCHEMA,
         ] {
             let v: serde_json::Value = serde_json::from_str(s).unwrap();
             assert_eq!(v["type"], "object");
@@ -427,5 +513,34 @@ mod tests {
         }
         assert_eq!(v["drift_ppm"], 40.0);
         assert_eq!(serde_json::from_value::<ClockRecord>(v).unwrap(), c);
+    }
+
+    #[test]
+    fn pose_and_twist_records_carry_every_field_their_schemas_require_and_join_back() {
+        let b = BodyState {
+            tick: 812,
+            host_time: Duration::from_micros(4_065_000),
+            x_m: 1.0,
+            y_m: -0.25,
+            heading_rad: std::f64::consts::FRAC_PI_2,
+            vx_m_s: 0.2,
+            vy_m_s: 0.0,
+            omega_rad_s: -0.5,
+        };
+        let pose = serde_json::to_value(PoseRecord::of(&b)).unwrap();
+        let twist = serde_json::to_value(TwistRecord::of(&b)).unwrap();
+        for (v, schema) in [(&pose, POSE_JSON_SCHEMA), (&twist, TWIST_JSON_SCHEMA)] {
+            let schema: serde_json::Value = serde_json::from_str(schema).unwrap();
+            let required = schema["required"].as_array().unwrap();
+            assert_eq!(required.len(), v.as_object().unwrap().len());
+            for field in required {
+                assert!(v.get(field.as_str().unwrap()).is_some(), "{field}");
+            }
+        }
+        let joined = body_state(
+            &serde_json::from_value(pose).unwrap(),
+            &serde_json::from_value(twist).unwrap(),
+        );
+        assert_eq!(joined, b);
     }
 }
