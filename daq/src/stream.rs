@@ -62,6 +62,9 @@ pub struct Snapshot {
     /// Each drive module's link counters and clock estimate (absent in streams of older rigs).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub links: Vec<LinkSnapshot>,
+    /// The rig's supply voltage, V, that the energies are of (absent in streams of older rigs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub supply_v: Option<f64>,
 }
 
 /// One drive module's link in a [`Snapshot`].
@@ -85,6 +88,27 @@ pub struct WheelSnapshot {
     pub current_a: f64,
     /// Its raw reading.
     pub raw: i32,
+    /// The latest simulated current, A, in a run that replays a model (absent otherwise, and in
+    /// streams of older rigs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub simulated_a: Option<f64>,
+    /// Electrical energy of the measured current since the loop opened, J: supply × |I| × tick
+    /// period, summed over every current sample (absent in streams of older rigs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub energy_j: Option<f64>,
+    /// Energy of the measured and of the simulated current over the ticks that have both, J:
+    /// what the mean error compares (absent outside a replay).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paired_energy_j: Option<PairedEnergy>,
+}
+
+/// Measured and simulated energy over the same ticks, J.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PairedEnergy {
+    /// Of the measured current.
+    pub measured_j: f64,
+    /// Of the simulated current.
+    pub simulated_j: f64,
 }
 
 /// One line of the stream.
@@ -485,6 +509,7 @@ mod tests {
                 n: 1,
                 current_a: 0.5,
                 raw: 500,
+                ..WheelSnapshot::default()
             }],
             ..Snapshot::default()
         });
@@ -494,5 +519,33 @@ mod tests {
             "{line}"
         );
         assert_eq!(serde_json::from_str::<Message>(&line).unwrap(), s);
+        // The optional figures are left out when absent, and read back when present.
+        assert!(
+            !line.contains("energy_j") && !line.contains("supply_v"),
+            "{line}"
+        );
+        let s = Message::Snapshot(Snapshot {
+            tick: 4,
+            supply_v: Some(12.0),
+            wheels: vec![WheelSnapshot {
+                n: 2,
+                simulated_a: Some(0.25),
+                energy_j: Some(1.5),
+                paired_energy_j: Some(PairedEnergy {
+                    measured_j: 1.25,
+                    simulated_j: 1.0,
+                }),
+                ..WheelSnapshot::default()
+            }],
+            ..Snapshot::default()
+        });
+        let line = serde_json::to_string(&s).unwrap();
+        assert_eq!(serde_json::from_str::<Message>(&line).unwrap(), s);
+        // A snapshot of an older rig (no figures) still reads.
+        let old = r#"{"kind":"snapshot","tick":1,"t_s":0.005,"samples":2,"dropped":0,"missed_ticks":0,"lateness_p99_us":3.0,"wheels":[{"n":1,"current_a":0.5,"raw":7}],"file":"a.mcap"}"#;
+        let Message::Snapshot(o) = serde_json::from_str::<Message>(old).unwrap() else {
+            panic!("a snapshot");
+        };
+        assert_eq!((o.supply_v, o.wheels[0].energy_j), (None, None));
     }
 }

@@ -405,6 +405,16 @@ fn the_stream_carries_snapshots_and_ends_with_the_summary() {
     // Wheel 2 has no source here: it reads zero.
     assert_eq!((s.wheels[1].n, s.wheels[1].current_a), (2, 0.0));
     assert_eq!(s.samples, 181);
+    // The energy so far: 12 V × 5 ms × Σ k/1000 A over ticks 0..=180 = 0.06 J × 16.29.
+    assert_eq!(s.supply_v, Some(12.0));
+    let expected_j = 12.0 * 0.005 * (0..=180).map(|k| k as f64 / 1000.0).sum::<f64>();
+    assert!((s.wheels[0].energy_j.unwrap() - expected_j).abs() < 1e-9);
+    assert_eq!(s.wheels[1].energy_j, Some(0.0));
+    // No model here: no simulated current, nothing paired.
+    assert!(s
+        .wheels
+        .iter()
+        .all(|w| w.simulated_a.is_none() && w.paired_energy_j.is_none()));
     assert!(!socket.exists(), "the socket is removed at the end");
 }
 

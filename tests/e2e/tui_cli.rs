@@ -338,6 +338,8 @@ fn attach_watches_a_running_recording_read_only() {
     std::thread::sleep(Duration::from_millis(1500));
     let pane = tmux.capture();
     assert!(table_cell(&pane, 1, 2).abs() > 0.05, "{pane}");
+    // The energy so far is the recording's own (12 V × ~0.1 A × > 2 s), not the snapshots'.
+    assert!(table_cell(&pane, 1, 4) > 1.0, "{pane}");
     // The stream carries each module's link: its row in the links pane, frames counted.
     for module in ["m1", "m2"] {
         let row = pane

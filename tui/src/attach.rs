@@ -6,7 +6,7 @@ use std::sync::mpsc::{self, Receiver};
 
 use rig_daq::stream::{Message, Snapshot, StreamClient, StreamError};
 
-use crate::update::{Chunk, Link, Motors, Status, Timing, Update};
+use crate::update::{Chunk, Link, Motors, Status, Timing, Totals, Update};
 use crate::view::View;
 
 /// A stream being watched: its updates come from a reader thread.
@@ -38,10 +38,11 @@ impl Attached {
             }
         };
         let wheels: Vec<(u32, Option<f64>)> = first.wheels.iter().map(|w| (w.n, None)).collect();
-        // The stream does not say the supply, and its snapshots are 100 ms apart: no energy,
-        // and the figures are over snapshots, not ticks.
-        let mut view = View::new("recording", 0.1, 0.0, &wheels);
+        // Snapshots are 100 ms apart: the energies come from the stream's own totals (a rig
+        // that sends none shows none), the mean and peak are over snapshots, not ticks.
+        let mut view = View::new("recording", 0.1, first.supply_v.unwrap_or(0.0), &wheels);
         view.attached = Some(socket.display().to_string());
+        view.totals_from_stream = true;
         for u in updates_of(&first) {
             view.apply(u);
         }
@@ -84,14 +85,19 @@ impl Attached {
     }
 }
 
-/// A snapshot as the screen takes it.
-pub fn updates_of(s: &Snapshot) -> [Update; 2] {
+/// A snapshot as the screen takes it: its currents (measured and, in a replay, simulated),
+/// the run's state, and the stream's energies.
+pub fn updates_of(s: &Snapshot) -> [Update; 3] {
     [
         Update::Chunk(Chunk {
             ticks: vec![s.tick],
             t_s: vec![s.t_s],
             measured_a: s.wheels.iter().map(|w| w.current_a).collect(),
-            simulated_a: vec![f64::NAN; s.wheels.len()],
+            simulated_a: s
+                .wheels
+                .iter()
+                .map(|w| w.simulated_a.unwrap_or(f64::NAN))
+                .collect(),
         }),
         Update::Status(Status {
             tick: s.tick,
@@ -116,6 +122,15 @@ pub fn updates_of(s: &Snapshot) -> [Update; 2] {
             motors: Motors::Unknown,
             chunks_dropped: 0,
         }),
+        Update::Totals(
+            s.wheels
+                .iter()
+                .map(|w| Totals {
+                    energy_j: w.energy_j,
+                    paired_j: w.paired_energy_j.map(|p| (p.measured_j, p.simulated_j)),
+                })
+                .collect(),
+        ),
     ]
 }
 
@@ -140,8 +155,8 @@ mod tests {
             }],
             ..Snapshot::default()
         };
-        let [_, Update::Status(st)] = updates_of(&s) else {
-            panic!("a chunk, then a status");
+        let [_, Update::Status(st), _] = updates_of(&s) else {
+            panic!("a chunk, then a status, then the totals");
         };
         assert_eq!(st.links.len(), 1);
         assert_eq!(st.links[0].name, "m1");
@@ -149,5 +164,38 @@ mod tests {
             (st.links[0].health.frames, st.links[0].health.crc_errors),
             (41, 2)
         );
+    }
+
+    #[test]
+    fn a_replays_simulated_current_and_the_streams_energies_reach_the_table() {
+        use rig_daq::stream::{PairedEnergy, WheelSnapshot};
+        let s = Snapshot {
+            tick: 200,
+            t_s: 1.0,
+            supply_v: Some(12.0),
+            wheels: vec![WheelSnapshot {
+                n: 1,
+                current_a: 0.6,
+                simulated_a: Some(0.5),
+                energy_j: Some(3.0),
+                paired_energy_j: Some(PairedEnergy {
+                    measured_j: 2.4,
+                    simulated_j: 2.0,
+                }),
+                ..WheelSnapshot::default()
+            }],
+            ..Snapshot::default()
+        };
+        let mut view = View::new("recording", 0.1, 12.0, &[(1, None)]);
+        view.totals_from_stream = true;
+        for u in updates_of(&s) {
+            view.apply(u);
+        }
+        let w = &view.wheels[0];
+        assert_eq!(w.simulated.back(), Some(&(1.0, 0.5)));
+        // The stream's energy, not 12 V × 0.6 A × 0.1 s from the one snapshot.
+        assert_eq!(w.stats.energy_j, 3.0);
+        // (2.4 − 2.0) / 2.0.
+        assert!((w.stats.mean_error_pct().unwrap() - 20.0).abs() < 1e-9);
     }
 }

@@ -216,7 +216,7 @@ fn draw_charts(view: &View, ui: &Ui, area: Rect, buf: &mut Buffer) {
             Layout::horizontal(vec![Constraint::Ratio(1, per_row as u32); per_row]).split(*row);
         for (c, cell) in cols.iter().enumerate() {
             if let Some(w) = view.wheels.get(r * per_row + c) {
-                draw_chart(w, start_s, end_s, *cell, buf);
+                draw_chart(w, view.lag_s, start_s, end_s, *cell, buf);
             }
         }
     }
@@ -276,7 +276,14 @@ fn push_pair(out: &mut Vec<Point>, lo: Point, hi: Point) {
     }
 }
 
-fn draw_chart(w: &WheelView, start_s: f64, end_s: f64, area: Rect, buf: &mut Buffer) {
+fn draw_chart(
+    w: &WheelView,
+    lag_s: Option<f64>,
+    start_s: f64,
+    end_s: f64,
+    area: Rect,
+    buf: &mut Buffer,
+) {
     let columns = area.width.saturating_sub(8);
     let measured = decimate(&w.measured, start_s, end_s, columns);
     let simulated = decimate(&w.simulated, start_s, end_s, columns);
@@ -309,9 +316,14 @@ fn draw_chart(w: &WheelView, start_s: f64, end_s: f64, area: Rect, buf: &mut Buf
                 .style(Style::new().fg(Color::Yellow))
                 .data(&simulated),
         );
+        // The difference is aligned by the live lag once it is found.
+        let name = match lag_s {
+            Some(lag) => format!("difference, lag {:.1} ms", lag * 1e3),
+            None => "difference".to_string(),
+        };
         datasets.push(
             Dataset::default()
-                .name("difference")
+                .name(name)
                 .marker(Marker::Braille)
                 .graph_type(GraphType::Line)
                 .style(Style::new().fg(Color::Magenta))
@@ -322,6 +334,8 @@ fn draw_chart(w: &WheelView, start_s: f64, end_s: f64, area: Rect, buf: &mut Buf
     Chart::new(datasets)
         .block(Block::bordered().title(format!(" wheel {} current ", w.n)))
         .legend_position(legend)
+        // Room for "difference, lag 7.5 ms" on a chart as wide as half a 160-column screen.
+        .hidden_legend_constraints((Constraint::Ratio(2, 5), Constraint::Ratio(1, 3)))
         .x_axis(
             Axis::default()
                 .title("t s")

@@ -119,6 +119,15 @@ pub struct Status {
     pub chunks_dropped: u64,
 }
 
+/// One wheel's figures as a recording's live stream gives them.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Totals {
+    /// Energy of the measured current so far, J.
+    pub energy_j: Option<f64>,
+    /// Energy of the measured and of the simulated current over the ticks with both, J.
+    pub paired_j: Option<(f64, f64)>,
+}
+
 /// One message to the screen.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Update {
@@ -135,6 +144,9 @@ pub enum Update {
     },
     /// A recording was finished: its summary line, or what went wrong.
     RecordingFinished(Result<String, String>),
+    /// A watched stream's own figures per wheel (config order), which replace what the
+    /// screen would add up from its snapshots (100 ms apart, they miss most ticks).
+    Totals(Vec<Totals>),
     /// An acknowledgement or a warning for the person at the terminal.
     Note(String),
     /// The run is over (its stop cause); nothing more will come.

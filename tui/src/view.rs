@@ -4,10 +4,19 @@
 use std::collections::VecDeque;
 use std::path::PathBuf;
 
-use crate::update::{Chunk, Motors, Status, Update};
+use rig_hil::analysis::align::find_lags_with;
+
+use crate::update::{Chunk, Motors, Status, Totals, Update};
 
 /// Seconds of history kept per wheel (the widest time window).
 pub const HISTORY_S: f64 = 60.0;
+/// Seconds of measured and simulated current the live lag is found over.
+pub const LAG_WINDOW_S: f64 = 10.0;
+/// The largest lag the live estimate looks for, s: the analysis's default.
+pub const LAG_MAX_S: f64 = 0.1;
+/// Seconds of loop time between two live lag estimates (an FFT correlation of the window, about
+/// a millisecond: far from the redraw's budget).
+const LAG_EVERY_S: f64 = 1.0;
 /// Notes kept for the message line.
 const NOTES: usize = 8;
 
@@ -24,10 +33,11 @@ pub struct WheelStats {
     pub peak_a: f64,
     /// Electrical energy so far, J: supply voltage × |current| × tick period, summed.
     pub energy_j: f64,
-    /// Σ|measured| over ticks that have a simulated current too, A.
-    pub paired_measured_a: f64,
-    /// Σ|simulated| over the same ticks, A.
-    pub paired_simulated_a: f64,
+    /// Σ|measured| over ticks that have a simulated current too (A summed per tick; from a
+    /// stream, its energy in J): only its ratio to `paired_simulated` is read.
+    pub paired_measured: f64,
+    /// Σ|simulated| over the same ticks, in the same unit.
+    pub paired_simulated: f64,
 }
 
 impl WheelStats {
@@ -39,9 +49,8 @@ impl WheelStats {
     /// Mean error of measured against simulated, %: (Σ|measured| − Σ|simulated|) / Σ|simulated|
     /// over the ticks of the HIL run, the two at the same tick (no lag removed).
     pub fn mean_error_pct(&self) -> Option<f64> {
-        (self.paired_simulated_a > 1e-9).then(|| {
-            (self.paired_measured_a - self.paired_simulated_a) / self.paired_simulated_a * 100.0
-        })
+        (self.paired_simulated > 1e-9)
+            .then(|| (self.paired_measured - self.paired_simulated) / self.paired_simulated * 100.0)
     }
 }
 
@@ -56,7 +65,8 @@ pub struct WheelView {
     pub measured: VecDeque<(f64, f64)>,
     /// Simulated current (t s, A), oldest first.
     pub simulated: VecDeque<(f64, f64)>,
-    /// Measured − simulated at the same tick (t s, A).
+    /// Measured − simulated, the simulated current taken [`View::lag_s`] earlier once the
+    /// lag is known (until then at the same tick) (t s, A).
     pub difference: VecDeque<(f64, f64)>,
     /// Figures.
     pub stats: WheelStats,
@@ -113,6 +123,15 @@ pub struct View {
     pub notes: VecDeque<String>,
     /// Why the run ended, once it has.
     pub ended: Option<String>,
+    /// The energies and paired sums come from a watched stream's totals ([`Update::Totals`]),
+    /// not from adding up the snapshots.
+    pub totals_from_stream: bool,
+    /// The lag of the measured current behind the simulated, s, found live over the last
+    /// [`LAG_WINDOW_S`] of a HIL run (as the analysis finds it over the whole run): the
+    /// difference chart is aligned by it.
+    pub lag_s: Option<f64>,
+    /// Loop time of the last lag estimate, s.
+    pub lag_found_at_s: Option<f64>,
 }
 
 impl View {
@@ -157,6 +176,7 @@ impl View {
                     Err(e) => format!("failed: {e}"),
                 });
             }
+            Update::Totals(t) => self.set_totals(&t),
             Update::Note(n) => self.note(n),
             Update::Ended(cause) => {
                 self.note(format!("the run has ended: {cause}"));
@@ -186,10 +206,14 @@ impl View {
         if n == 0 || c.measured_a.len() != c.len() * n || c.simulated_a.len() != c.len() * n {
             return;
         }
+        let count_energy = !self.totals_from_stream;
         for (k, &t) in c.t_s.iter().enumerate() {
             for (i, w) in self.wheels.iter_mut().enumerate() {
                 let m = c.measured_a[k * n + i];
                 let s = c.simulated_a[k * n + i];
+                if s.is_finite() {
+                    w.simulated.push_back((t, s));
+                }
                 if m.is_finite() {
                     w.measured.push_back((t, m));
                     let st = &mut w.stats;
@@ -199,14 +223,16 @@ impl View {
                     if m.abs() > st.peak_a.abs() {
                         st.peak_a = m;
                     }
-                    st.energy_j += self.supply_v * m.abs() * self.period_s;
-                }
-                if s.is_finite() {
-                    w.simulated.push_back((t, s));
-                    if m.is_finite() {
-                        w.difference.push_back((t, m - s));
-                        w.stats.paired_measured_a += m.abs();
-                        w.stats.paired_simulated_a += s.abs();
+                    if count_energy {
+                        st.energy_j += self.supply_v * m.abs() * self.period_s;
+                    }
+                    let earlier = simulated_at(&w.simulated, t - self.lag_s.unwrap_or(0.0));
+                    if let Some(e) = earlier {
+                        w.difference.push_back((t, m - e));
+                    }
+                    if s.is_finite() && count_energy {
+                        w.stats.paired_measured += m.abs();
+                        w.stats.paired_simulated += s.abs();
                     }
                 }
             }
@@ -220,6 +246,92 @@ impl View {
                     }
                 }
             }
+            let due = self
+                .lag_found_at_s
+                .is_none_or(|at| newest - at >= LAG_EVERY_S || newest < at);
+            if due && self.wheels.iter().any(|w| !w.simulated.is_empty()) {
+                self.lag_found_at_s = Some(newest);
+                self.find_lag(newest);
+            }
+        }
+    }
+
+    /// The stream's own energies, in place of adding up snapshots.
+    fn set_totals(&mut self, totals: &[Totals]) {
+        for (w, t) in self.wheels.iter_mut().zip(totals) {
+            if let Some(e) = t.energy_j {
+                w.stats.energy_j = e;
+            }
+            if let Some((m, s)) = t.paired_j {
+                w.stats.paired_measured = m;
+                w.stats.paired_simulated = s;
+            }
+        }
+    }
+
+    /// The lag of the measured current behind the simulated over the last [`LAG_WINDOW_S`], as
+    /// the analysis finds it (the peak of the wheels' mean cross-correlation); when it is found,
+    /// the difference chart is redrawn with it. A window the correlation cannot place (a long
+    /// straight at constant current) keeps the last lag. Snapshots of a watched stream (100 ms
+    /// apart) cannot place a lag of milliseconds: no lag there.
+    fn find_lag(&mut self, newest: f64) {
+        let step = self.period_s;
+        let max_lag = (LAG_MAX_S / step).round() as usize;
+        if max_lag < 2 {
+            return;
+        }
+        let from = newest - LAG_WINDOW_S;
+        let mut series: Vec<(Vec<f64>, Vec<f64>)> = Vec::new();
+        for w in &self.wheels {
+            // On the simulated current's ticks, the measured current of the same tick (the last
+            // one before it where a sample was lost).
+            let start = w.simulated.partition_point(|p| p.0 < from);
+            let mut m = Vec::with_capacity(w.simulated.len() - start);
+            let mut s = Vec::with_capacity(m.capacity());
+            let mut j = w.measured.partition_point(|p| p.0 < from);
+            let mut last = None;
+            for &(t, sim) in w.simulated.range(start..) {
+                while j < w.measured.len() && w.measured[j].0 <= t + 1e-9 {
+                    last = Some(w.measured[j].1);
+                    j += 1;
+                }
+                if let Some(v) = last {
+                    m.push(v);
+                    s.push(sim);
+                }
+            }
+            if m.len() >= 4 * max_lag {
+                series.push((m, s));
+            }
+        }
+        if series.is_empty() {
+            return;
+        }
+        let pairs: Vec<(&[f64], &[f64])> = series
+            .iter()
+            .map(|(m, s)| (m.as_slice(), s.as_slice()))
+            .collect();
+        let names = vec!["wheel"; pairs.len()];
+        let Ok((_, overall)) = find_lags_with(&names, &pairs, max_lag, step, false) else {
+            return;
+        };
+        if !overall.lag_s.is_finite() {
+            return;
+        }
+        self.lag_s = Some(overall.lag_s);
+        for w in &mut self.wheels {
+            let WheelView {
+                measured,
+                simulated,
+                difference,
+                ..
+            } = w;
+            difference.clear();
+            difference.extend(
+                measured.iter().filter_map(|&(t, m)| {
+                    Some((t, m - simulated_at(simulated, t - overall.lag_s)?))
+                }),
+            );
         }
     }
 
@@ -291,6 +403,18 @@ impl View {
     }
 }
 
+/// The simulated current at time `t`, linear between its ticks; `None` outside them.
+fn simulated_at(simulated: &VecDeque<(f64, f64)>, t: f64) -> Option<f64> {
+    let i = simulated.partition_point(|p| p.0 < t);
+    let after = simulated.get(i)?;
+    if (after.0 - t).abs() < 1e-9 {
+        return Some(after.1);
+    }
+    let before = simulated.get(i.checked_sub(1)?)?;
+    let f = (t - before.0) / (after.0 - before.0);
+    Some(before.1 + (after.1 - before.1) * f)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -333,5 +457,64 @@ mod tests {
         let m = &v.wheels[0].measured;
         assert_eq!(m.back().unwrap().0, 99.5);
         assert_eq!(m.front().unwrap().0, 39.5);
+    }
+
+    /// A smooth current with something to correlate (a jump inside a tick would be placed at
+    /// the tick after it, whatever the lag: see docs/hil.md).
+    fn current(t: f64) -> f64 {
+        let w = 2.0 * std::f64::consts::PI;
+        0.3 + 0.2 * (w * 1.3 * t).sin()
+            + 0.1 * (w * 3.7 * t + 1.0).sin()
+            + 0.05 * (w * 0.31 * t).sin()
+    }
+
+    #[test]
+    fn the_difference_is_aligned_by_the_lag_found_live() {
+        let period = 0.005;
+        let lag = 0.0075;
+        let mut v = View::new("t", period, 12.0, &[(1, None), (2, None)]);
+        let mut same_tick_sq = 0.0;
+        let ticks = 2400u64;
+        for k in 0..ticks {
+            let t = k as f64 * period;
+            // Wheel 2 runs at half the current; both lag the model by 7.5 ms.
+            let (m1, m2) = (current(t - lag), 0.5 * current(t - lag));
+            same_tick_sq += (m1 - current(t)).powi(2);
+            v.apply(Update::Chunk(Chunk {
+                ticks: vec![k],
+                t_s: vec![t],
+                measured_a: vec![m1, m2],
+                simulated_a: vec![current(t), 0.5 * current(t)],
+            }));
+        }
+        let found = v.lag_s.expect("a lag");
+        assert!((found - lag).abs() < 0.5e-3, "lag {found}");
+        // Aligned, the difference is the interpolation's error only: far below the same tick's.
+        let d = &v.wheels[0].difference;
+        let aligned_rms = (d.iter().map(|p| p.1 * p.1).sum::<f64>() / d.len() as f64).sqrt();
+        let same_tick_rms = (same_tick_sq / ticks as f64).sqrt();
+        assert!(
+            aligned_rms < 0.2 * same_tick_rms,
+            "aligned {aligned_rms} vs same tick {same_tick_rms}"
+        );
+        assert!(d.len() as u64 >= ticks - 2);
+    }
+
+    #[test]
+    fn a_streams_snapshots_are_too_sparse_for_a_lag() {
+        let mut v = View::new("t", 0.1, 12.0, &[(1, None)]);
+        for k in 0..300u64 {
+            let t = k as f64 * 0.1;
+            v.apply(Update::Chunk(Chunk {
+                ticks: vec![k],
+                t_s: vec![t],
+                measured_a: vec![current(t - 0.0075)],
+                simulated_a: vec![current(t)],
+            }));
+        }
+        assert_eq!(v.lag_s, None);
+        // Same-tick difference.
+        let (t, d) = *v.wheels[0].difference.back().unwrap();
+        assert!((d - (current(t - 0.0075) - current(t))).abs() < 1e-12);
     }
 }

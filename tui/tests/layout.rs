@@ -216,6 +216,13 @@ fn the_screen_at_160_by_48() {
     assert!(row_with(&rows, "m1 ").contains("210 µs"));
     // Room for the legend.
     assert!(all.contains("measured") && all.contains("simulated") && all.contains("difference"));
+    // Flat currents give the live lag nothing to correlate: the difference is at the same tick.
+    assert!(!all.contains("difference, lag"), "{all}");
+    // Once the lag is found, the legend says the difference is aligned by it.
+    let mut view = fixed_view();
+    view.lag_s = Some(0.0075);
+    let all = screen(&view, 160, 48).join("\n");
+    assert!(all.contains("difference, lag 7.5 ms"), "{all}");
 }
 
 #[test]

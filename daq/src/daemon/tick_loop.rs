@@ -23,11 +23,24 @@ use crate::recorder::schema::LinkHealth;
 use crate::sample::{BodyState, Quantity, Sample, Topic};
 use crate::scheduler::{Scheduler, SchedulerOptions, Tick};
 use crate::source::SourceError;
-use crate::stream::{Message, Publisher, Snapshot, StreamServer, WheelSnapshot};
+use crate::stream::{Message, PairedEnergy, Publisher, Snapshot, StreamServer, WheelSnapshot};
 
 /// Ticks without a current from a sensor that had been answering before a HIL run (with
 /// `stop_on_fault`) stops: 100 ms at 5 ms, long enough for a module's frame to be lost twice.
 const SILENT_TICKS: u64 = 20;
+
+/// One wheel's figures for the live stream.
+#[derive(Clone, Copy, Debug, Default)]
+struct WheelEnergy {
+    /// Energy of every measured current so far, J.
+    measured_j: f64,
+    /// Measured and simulated energy over the ticks with both, once there is one.
+    paired: Option<PairedEnergy>,
+    /// The latest simulated current, A.
+    simulated_a: Option<f64>,
+    /// This tick's measured and simulated current, while the tick is counted.
+    this_tick: (Option<f64>, Option<f64>),
+}
 
 /// What [`TickLoop::tick`] did.
 #[derive(Clone, Debug, PartialEq)]
@@ -66,6 +79,8 @@ pub struct TickLoop {
     drops: Drops,
     samples_sent: u64,
     latest: Vec<Option<Sample>>,
+    /// Per wheel, its energies so far and its latest simulated current (for the live stream).
+    energy: Vec<WheelEnergy>,
     /// Per wheel, the tick of its last current sample.
     last_current_tick: Vec<Option<u64>>,
     calibrated_span: Vec<Option<(f64, f64)>>,
@@ -209,6 +224,7 @@ impl TickLoop {
             drops: Drops::default(),
             samples_sent: 0,
             latest: vec![None; n],
+            energy: vec![WheelEnergy::default(); n],
             last_current_tick: vec![None; n],
             calibrated_span,
             outside: vec![0; n],
@@ -411,6 +427,7 @@ impl TickLoop {
         }
         self.track_links(&tick, woke);
         self.check_currents(&tick, &samples);
+        self.add_energy(&samples);
         if commander.finished(&cx) {
             self.stop.get_or_insert(StopCause::Finished);
         }
@@ -575,6 +592,45 @@ impl TickLoop {
         }
     }
 
+    /// Each wheel's energy of this tick's samples: every measured current, and measured and
+    /// simulated over the ticks that have both (the live stream's figures; the analysis of the
+    /// file is what reports).
+    fn add_energy(&mut self, samples: &[Sample]) {
+        let joules_per_amp = self.config.supply_v * self.config.period.as_secs_f64();
+        for e in &mut self.energy {
+            e.this_tick = (None, None);
+        }
+        for s in samples {
+            let is_current = match s.topic.quantity {
+                Quantity::Current => true,
+                Quantity::Simulated => false,
+                _ => continue,
+            };
+            let Some(i) = self
+                .wheel_numbers
+                .iter()
+                .position(|&n| wheel_topic(n) == s.topic.wheel)
+            else {
+                continue;
+            };
+            let e = &mut self.energy[i];
+            if is_current {
+                e.measured_j += s.value.abs() * joules_per_amp;
+                e.this_tick.0 = Some(s.value);
+            } else {
+                e.simulated_a = Some(s.value);
+                e.this_tick.1 = Some(s.value);
+            }
+        }
+        for e in &mut self.energy {
+            if let (Some(m), Some(s)) = e.this_tick {
+                let p = e.paired.get_or_insert_with(PairedEnergy::default);
+                p.measured_j += m.abs() * joules_per_amp;
+                p.simulated_j += s.abs() * joules_per_amp;
+            }
+        }
+    }
+
     fn hand_off(
         &mut self,
         tick: &Tick,
@@ -676,14 +732,19 @@ impl TickLoop {
                         .wheel_numbers
                         .iter()
                         .zip(&self.latest)
-                        .map(|(&n, s)| WheelSnapshot {
+                        .zip(&self.energy)
+                        .map(|((&n, s), e)| WheelSnapshot {
                             n,
                             current_a: s.map_or(0.0, |s| s.value),
                             raw: s.map_or(0, |s| s.raw),
+                            simulated_a: e.simulated_a,
+                            energy_j: Some(e.measured_j),
+                            paired_energy_j: e.paired,
                         })
                         .collect(),
                     file,
                     links: self.link_snapshots(),
+                    supply_v: Some(self.config.supply_v),
                 }));
             }
         }
