@@ -8,6 +8,9 @@
 # externally managed and refuses `pip install`; the tests look for .venv/bin/python3 first, or
 # take the interpreter from RIG_PYTHON). pandas reads `rig export`'s tables as a user would;
 # scipy writes the .mat files `rig analyze` reads (scipy.io.savemat) and is the alignment benchmark's baseline.
+# Foxglove's own TypeScript readers (@mcap/core, @foxglove/rosmsg2-serialization, ...) read the
+# recordings too: node and npm (Debian's, unless a node with its npm is there already; the
+# packages ask for node 20), then the versions locked in tests/foxglove/package-lock.json.
 set -euo pipefail
 SUDO=""
 [ "$(id -u)" = 0 ] || SUDO="sudo"
@@ -19,3 +22,7 @@ cd "$(dirname "$0")/.."
 [ -x .venv/bin/python3 ] || python3 -m venv .venv
 .venv/bin/python3 -m pip install --quiet --disable-pip-version-check mcap mcap-ros2-support dynamixel-sdk \
   pandas scipy
+command -v npm >/dev/null || $SUDO apt-get install -y -qq --no-install-recommends nodejs npm >/dev/null
+# npm ci lays node_modules anew from the lock file each time (a few seconds; from npm's cache
+# when the packages are in it). No package needs its install script.
+npm ci --prefix tests/foxglove --prefer-offline --ignore-scripts --no-audit --no-fund --loglevel=error
