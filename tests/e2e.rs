@@ -1,5 +1,5 @@
 //! End-to-end tests of the `rig` binary against the mock rig: `record` in virtual and real time
-//! (read back by rig's reader and by the Python `mcap` package), rotation, file-size limits,
+//! (read back by rig's reader, by the Python `mcap` package and by Foxglove's TypeScript libraries), rotation, file-size limits,
 //! SIGTERM, `watch`, `tui` (in tmux), `demo`, `check-config`, `simulate`, and the example recordings.
 //!
 //! One test binary; the helpers are in `e2e/util.rs`.
@@ -10,6 +10,8 @@ mod calibrate_cli;
 mod cli;
 #[path = "e2e/export_cli.rs"]
 mod export_cli;
+#[path = "e2e/foxglove.rs"]
+mod foxglove;
 #[path = "e2e/hil_cli.rs"]
 mod hil_cli;
 #[path = "e2e/hil_lockstep.rs"]
