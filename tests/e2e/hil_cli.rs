@@ -6,7 +6,7 @@ use std::process::Command;
 use rig_daq::reader;
 use rig_daq::sample::{Quantity, Topic};
 
-use crate::util::{repo, rig, run};
+use crate::util::{python_has, repo, rig, run, run_python};
 
 /// The summary line's file (`...; file PATH`).
 pub(crate) fn file_of(stdout: &str) -> std::path::PathBuf {
@@ -360,9 +360,11 @@ fn a_model_replay_records_the_models_pose_and_twist_every_tick() {
         .arg("--out")
         .arg(dir.path()));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    let rec = reader::read(file_of(&stdout)).unwrap();
+    let file = file_of(&stdout);
+    let rec = reader::read(&file).unwrap();
     let commands = rec.samples_of(Topic::new(1, Quantity::Command)).count();
     let body = rec.body();
+    python_pose_check(&file, &body);
     // One pose and one twist per tick, stamped with the tick, as the commands are.
     assert_eq!(rec.pose.len(), commands);
     assert_eq!(body.len(), commands);
@@ -396,4 +398,51 @@ fn a_model_replay_records_the_models_pose_and_twist_every_tick() {
         (x - last.x_m).abs() < 0.01 && (y - last.y_m).abs() < 0.01,
         "({x}, {y}) vs {last:?}"
     );
+}
+
+/// Read `/model/pose` and `/model/twist` with the Python `mcap` package and compare every record
+/// with rig's body states: same ticks, the same doubles.
+fn python_pose_check(file: &std::path::Path, body: &[rig_daq::sample::BodyState]) {
+    if !python_has("mcap.reader") {
+        return;
+    }
+    let script = r#"
+import json, sys
+from mcap.reader import make_reader
+out = {}
+with open(sys.argv[1], "rb") as f:
+    for schema, channel, message in make_reader(f).iter_messages(topics=["/model/pose", "/model/twist"]):
+        t = out.setdefault(channel.topic, {"schema": schema.name, "encoding": schema.encoding,
+                                           "messages": []})
+        t["messages"].append(json.loads(message.data))
+print(json.dumps(out))
+"#;
+    let v: serde_json::Value = serde_json::from_str(&run_python(script, file)).unwrap();
+    assert_eq!(v["/model/pose"]["schema"], "rig.Pose2D");
+    assert_eq!(v["/model/twist"]["schema"], "rig.Twist2D");
+    assert_eq!(v["/model/pose"]["encoding"], "jsonschema");
+    let poses = v["/model/pose"]["messages"].as_array().unwrap();
+    let twists = v["/model/twist"]["messages"].as_array().unwrap();
+    assert_eq!((poses.len(), twists.len()), (body.len(), body.len()));
+    for ((p, t), b) in poses.iter().zip(twists).zip(body) {
+        assert_eq!(p["tick"].as_u64(), Some(b.tick), "{p}");
+        assert_eq!(t["tick"].as_u64(), Some(b.tick), "{t}");
+        // Python writes a double's shortest round-trip text: equal to the bit.
+        let pose = [
+            p["x_m"].as_f64(),
+            p["y_m"].as_f64(),
+            p["heading_rad"].as_f64(),
+        ];
+        assert_eq!(pose, [Some(b.x_m), Some(b.y_m), Some(b.heading_rad)], "{p}");
+        let twist = [
+            t["vx_m_s"].as_f64(),
+            t["vy_m_s"].as_f64(),
+            t["omega_rad_s"].as_f64(),
+        ];
+        assert_eq!(
+            twist,
+            [Some(b.vx_m_s), Some(b.vy_m_s), Some(b.omega_rad_s)],
+            "{t}"
+        );
+    }
 }
