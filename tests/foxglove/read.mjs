@@ -96,11 +96,7 @@ function addMessage(message) {
   entry.all?.push(decoded);
 }
 
-async function readIndexed(handle) {
-  const reader = await McapIndexedReader.Initialize({
-    readable: new FileHandleReadable(handle),
-    decompressHandlers,
-  });
+async function readIndexed(reader) {
   for (const channel of reader.channelsById.values()) {
     addChannel(channel, reader.schemasById.get(channel.schemaId));
   }
@@ -157,17 +153,24 @@ if (forceStream) {
 } else {
   const handle = await open(file, "r");
   try {
-    out.reader = "indexed";
-    end = await readIndexed(handle);
-  } catch (e) {
-    // No footer or summary to seek by: read what is there front to back.
-    out.reader = "stream";
-    out.indexed_error = String(e?.message ?? e);
-    channels.clear();
-    for (const k of Object.keys(topics)) delete topics[k];
-    for (const k of Object.keys(metadata)) delete metadata[k];
-    attachments.length = 0;
-    end = await readStream();
+    let indexed;
+    try {
+      indexed = await McapIndexedReader.Initialize({
+        readable: new FileHandleReadable(handle),
+        decompressHandlers,
+      });
+    } catch (e) {
+      // No footer or summary to seek by: read what is there front to back. (An error past
+      // this point, in a file that has a summary, is an error.)
+      out.indexed_error = String(e?.message ?? e);
+    }
+    if (indexed !== undefined) {
+      out.reader = "indexed";
+      end = await readIndexed(indexed);
+    } else {
+      out.reader = "stream";
+      end = await readStream();
+    }
   } finally {
     await handle.close();
   }
