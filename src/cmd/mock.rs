@@ -159,6 +159,19 @@ pub struct ModuleArgs {
     /// When `--fault-current-a` starts, ms after the stream started.
     #[arg(long, default_value_t = 0)]
     pub fault_after_ms: u64,
+    /// Line noise: for this long, ms, send random bytes at the baud instead of frames.
+    #[arg(long, default_value_t = 0)]
+    pub garbage_ms: u64,
+    /// When `--garbage-ms` starts, ms after the stream started.
+    #[arg(long, default_value_t = 0)]
+    pub garbage_after_ms: u64,
+    /// A runaway sender: for this long, ms, write HEARTBEAT frames as fast as the port takes
+    /// them, between the module's own frames.
+    #[arg(long, default_value_t = 0)]
+    pub flood_ms: u64,
+    /// When `--flood-ms` starts, ms after the stream started.
+    #[arg(long, default_value_t = 0)]
+    pub flood_after_ms: u64,
     /// Also make this symlink to the pseudo-terminal (a stable name, as `/dev/serial/by-id/…`
     /// is for a USB adapter), replacing one that is there, and remove it on exit: a module
     /// started again with the same `--link` is the same port plugged back.
@@ -191,6 +204,10 @@ impl ModuleArgs {
             sample_after_command_us: self.sample_after_command_us,
             fault_current_a: self.fault_current_a,
             fault_after_ms: self.fault_after_ms,
+            garbage_ms: self.garbage_ms,
+            garbage_after_ms: self.garbage_after_ms,
+            flood_ms: self.flood_ms,
+            flood_after_ms: self.flood_after_ms,
             ..ModuleConfig::default()
         }
     }
@@ -350,6 +367,12 @@ fn module(args: &ModuleArgs) -> anyhow::Result<ExitCode> {
         "rig: mock module done: {} frames sent, {} received, {} writes failed, {} STOP_ALL received",
         stats.frames_sent, stats.frames_received, stats.write_failures, stats.stops_received
     );
+    if stats.garbage_bytes > 0 || stats.flood_frames > 0 {
+        eprintln!(
+            "rig: mock module wire faults: {} noise bytes in place of {} frames, {} flood frames",
+            stats.garbage_bytes, stats.frames_garbled, stats.flood_frames
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -378,6 +401,12 @@ mod tests {
             "0.01",
             "--seconds",
             "2",
+            "--garbage-ms",
+            "2000",
+            "--garbage-after-ms",
+            "500",
+            "--flood-ms",
+            "300",
         ])
         .expect("parses");
         let MockCommand::Module(a) = cli.c else {
@@ -385,6 +414,15 @@ mod tests {
         };
         let c = a.config();
         assert_eq!((c.id, c.drift_ppm, c.drop_rate), (3, -25.0, 0.01));
+        assert_eq!(
+            (
+                c.garbage_ms,
+                c.garbage_after_ms,
+                c.flood_ms,
+                c.flood_after_ms
+            ),
+            (2000, 500, 300, 0)
+        );
         assert_eq!(a.seconds, Some(2.0));
         assert_eq!(c.baud, 115_200);
     }

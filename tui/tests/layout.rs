@@ -28,6 +28,7 @@ fn status(t_s: f64, tick: u64, frames: u64) -> Status {
             dropped: 1,
             resync_bytes: 0,
             timeouts: 0,
+            queue_full: 0,
         },
         clock: Some(ClockEstimate {
             offset_us: 1234.0,

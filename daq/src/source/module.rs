@@ -532,6 +532,7 @@ impl<L: Link + Send> Source for ModuleSource<L> {
             dropped: self.seq_counters.samples_lost,
             resync_bytes: c.skipped_bytes,
             timeouts: self.sync_timeouts,
+            queue_full: c.queue_full,
         })
     }
 

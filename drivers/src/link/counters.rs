@@ -42,6 +42,9 @@ pub struct Counters {
     pub seq_resets: u64,
     /// Successful reconnects of a vanished port.
     pub reconnects: u64,
+    /// Good frames dropped because the link's receive queue was full: a sender flooding the
+    /// wire faster than the ticks take its frames (the threaded serial link).
+    pub queue_full: u64,
 }
 
 impl Counters {
@@ -55,6 +58,7 @@ impl Counters {
             + self.unknown_type
             + self.bad_length
             + self.segment_errors
+            + self.queue_full
     }
 }
 

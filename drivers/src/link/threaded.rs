@@ -298,6 +298,7 @@ impl Reader {
                     Ok(()) => {}
                     Err(TrySendError::Full(_)) => {
                         self.shared.queue_full.fetch_add(1, Ordering::Relaxed);
+                        self.decoder.counters_mut().queue_full += 1;
                     }
                     // The link is being dropped.
                     Err(TrySendError::Disconnected(_)) => return,

@@ -196,6 +196,7 @@ impl<P: Port + Send> Source for DynamixelSource<P> {
             dropped: 0,
             resync_bytes,
             timeouts: slot.timeouts,
+            queue_full: 0,
         })
     }
 

@@ -13,7 +13,8 @@
 //! frame sent), `noise_v_rms` (sensor output noise), `seed` (noise and faults), the sensor
 //! chain (`variant`, `vcc_v`, `wiring`, `pga`, `data_rate`), the chain's own error against the
 //! true current (`sensor_gain`, `sensor_offset_a`: what a calibration has to find), the motor
-//! (`motor`), `baud` (wire pacing), `module_amps`.
+//! (`motor`), `baud` (wire pacing), `module_amps`, and on a serial wire seconds of line noise
+//! (`garbage_ms`) or a flood of frames at the port's full speed (`flood_ms`).
 //!
 //! The sensor chain is the real one in software: the motor current feeds an
 //! [`Acs712Model`](crate::mock::signal::Acs712Model) whose output is an input of a
@@ -105,6 +106,18 @@ pub struct ModuleConfig {
     pub fault_current_a: f64,
     /// When [`ModuleConfig::fault_current_a`] starts, ms after the stream started.
     pub fault_after_ms: u64,
+    /// Line noise on a serial wire ([`serve::serve_serial`] only): for this long, ms, the
+    /// module sends random bytes at its baud instead of its frames (which are lost, its
+    /// sequence going on). 0: none.
+    pub garbage_ms: u64,
+    /// When [`ModuleConfig::garbage_ms`] starts, ms after the stream first started.
+    pub garbage_after_ms: u64,
+    /// A runaway sender on a serial wire ([`serve::serve_serial`] only): for this long, ms,
+    /// the module writes valid `HEARTBEAT IDLE` frames as fast as the port takes them, between
+    /// its own frames. 0: none.
+    pub flood_ms: u64,
+    /// When [`ModuleConfig::flood_ms`] starts, ms after the stream first started.
+    pub flood_after_ms: u64,
 }
 
 impl Default for ModuleConfig {
@@ -133,6 +146,10 @@ impl Default for ModuleConfig {
             sample_after_command_us: None,
             fault_current_a: 0.0,
             fault_after_ms: 0,
+            garbage_ms: 0,
+            garbage_after_ms: 0,
+            flood_ms: 0,
+            flood_after_ms: 0,
         }
     }
 }

@@ -251,13 +251,118 @@ pub struct ServeStats {
     pub write_failures: u64,
     /// `STOP_ALL`s received for this module (its id or broadcast).
     pub stops_received: u64,
+    /// Random bytes sent as line noise ([`ModuleConfig::garbage_ms`](super::ModuleConfig)).
+    pub garbage_bytes: u64,
+    /// Of those, the bytes other than `0x00`: what a receiver has to skip (a `0x00` only ends
+    /// a run).
+    pub garbage_nonzero_bytes: u64,
+    /// Frames the noise replaced (not sent).
+    pub frames_garbled: u64,
+    /// `SAMPLE`s among them.
+    pub samples_garbled: u64,
+    /// The seq of the first `SAMPLE` sent after the noise ended.
+    pub first_seq_after_garbage: Option<u16>,
+    /// `HEARTBEAT` frames of the flood ([`ModuleConfig::flood_ms`](super::ModuleConfig))
+    /// written, each whole.
+    pub flood_frames: u64,
+}
+
+/// A span of time after the sample stream first started, from a pair of knobs.
+#[derive(Clone, Copy, Debug)]
+struct Window {
+    after: Duration,
+    len: Duration,
+}
+
+impl Window {
+    /// `None` for a zero length: the knob is off.
+    fn new(after_ms: u64, len_ms: u64) -> Option<Window> {
+        (len_ms > 0).then(|| Window {
+            after: Duration::from_millis(after_ms),
+            len: Duration::from_millis(len_ms),
+        })
+    }
+
+    /// When it starts, if the stream has started (at `t0`).
+    fn start(&self, t0: Option<Duration>) -> Option<Duration> {
+        t0.map(|t0| t0 + self.after)
+    }
+
+    fn contains(&self, t0: Option<Duration>, now: Duration) -> bool {
+        self.start(t0)
+            .is_some_and(|s| now >= s && now < s + self.len)
+    }
+}
+
+/// Line noise in place of the module's frames, at the wire's speed.
+struct Noise {
+    window: Window,
+    rng: StdRng,
+    /// Bytes the wire could have carried since the noise started, minus those written.
+    written: u64,
+    last: u8,
+    started: bool,
+    ended: bool,
+}
+
+/// Frames written as fast as the port takes them: a buffer of whole frames and how far into
+/// it the writes have got, so a flood never ends inside a frame.
+struct Flood {
+    window: Window,
+    buf: Vec<u8>,
+    frame_len: usize,
+    at: usize,
+    /// Bytes written in all.
+    bytes: u64,
+}
+
+impl Flood {
+    fn new(window: Window, module: u8) -> Result<Flood> {
+        let mut one = [0u8; MAX_WIRE];
+        let n = encode(
+            &Message::Heartbeat {
+                state: crate::link::ModuleState::Idle,
+            },
+            module,
+            &mut one,
+        )?;
+        // 4 KiB or so per write: one PTY buffer's worth.
+        let buf = one[..n].repeat(4096 / n);
+        Ok(Flood {
+            window,
+            buf,
+            frame_len: n,
+            at: 0,
+            bytes: 0,
+        })
+    }
+
+    /// Write what the port takes now (waiting at most its timeout for room).
+    fn write(&mut self, port: &mut dyn SerialPort) {
+        // A full port (timed out) or none: nothing written, the next pass tries again.
+        if let Ok(n) = port.write(&self.buf[self.at..]) {
+            self.at = (self.at + n) % self.buf.len();
+            self.bytes += n as u64;
+        }
+    }
+
+    /// Frames written whole.
+    fn frames(&self) -> u64 {
+        self.bytes / self.frame_len as u64
+    }
+
+    /// Whether a frame is half written.
+    fn mid_frame(&self) -> bool {
+        !self.at.is_multiple_of(self.frame_len)
+    }
 }
 
 /// Serve `module` on an open port (a UART or a PTY master) in real time on `clock` until `stop`
 /// is set, paced to `config.baud` both ways (a PTY ignores the baud rate): a received frame is
 /// handled, and a sent one handed over, when its last byte would have crossed the wire. On stop it waits up to
 /// 1 s for the peer to drain what was written, since closing early would cost the peer its
-/// unread bytes.
+/// unread bytes. The wire faults of the configuration (`garbage_ms`, `flood_ms`) are played
+/// here.
 pub fn serve_serial<P: Plant>(
     module: &mut MockModule<P>,
     port: &mut dyn SerialPort,
@@ -275,14 +380,33 @@ pub fn serve_serial<P: Plant>(
     let mut buf = [0u8; MAX_WIRE];
     // What the module sends later than now (a delayed `TIME_SYNC_REPLY`), in time order.
     let mut later: VecDeque<Outgoing> = VecDeque::new();
+    // When the sample stream first started: the wire faults' windows count from it.
+    let mut stream_t0: Option<Duration> = None;
+    let mut noise = Window::new(c.garbage_after_ms, c.garbage_ms).map(|window| Noise {
+        window,
+        rng: StdRng::seed_from_u64(c.seed ^ 0x6A2B_A6E5),
+        written: 0,
+        last: 0,
+        started: false,
+        ended: false,
+    });
+    let mut flood = match Window::new(c.flood_after_ms, c.flood_ms) {
+        Some(w) => Some(Flood::new(w, c.id)?),
+        None => None,
+    };
+    let mut garbage = Vec::new();
     while !stop.load(Ordering::Relaxed) {
         let now = clock.now();
+        let flooding = flood
+            .as_ref()
+            .is_some_and(|f| f.window.contains(stream_t0, now) || f.mid_frame());
         let wait = [module.next_event(), later.front().map(|o| o.0)]
             .into_iter()
             .flatten()
             .map(|e| e.saturating_sub(now))
             .fold(Duration::from_millis(2), Duration::min);
-        let _ = port.set_timeout(wait);
+        // A flood writes between reads without waiting for them.
+        let _ = port.set_timeout(if flooding { Duration::ZERO } else { wait });
         match port.read(&mut rx) {
             Ok(n) => {
                 // A PTY delivers at once; a UART only when the last bit is in.
@@ -305,24 +429,73 @@ pub fn serve_serial<P: Plant>(
         }
         let now = clock.now();
         module.advance_to(now, &mut out);
+        if stream_t0.is_none() && module.is_streaming() {
+            stream_t0 = Some(now);
+        }
         for o in out.drain(..) {
             let i = later.partition_point(|l| l.0 <= o.0);
             later.insert(i, o);
         }
+        let mut noisy = false;
+        if let Some(n) = noise.as_mut() {
+            noisy = n.window.contains(stream_t0, now);
+            if noisy {
+                // As many bytes as the wire carries in the time since the noise began.
+                let since = now.saturating_sub(n.window.start(stream_t0).unwrap_or(now));
+                let due = (since.as_secs_f64() * f64::from(c.baud.max(1)) / 10.0) as u64;
+                let count = due.saturating_sub(n.written).min(4096) as usize;
+                garbage.clear();
+                garbage.extend((0..count).map(|_| n.rng.random::<u8>()));
+                n.started = true;
+                n.write(port, &garbage, &mut stats);
+            } else if n.started && !n.ended {
+                n.ended = true;
+                // End on a byte other than 0x00, so the first frame after the noise runs
+                // into it: the hard case, where a receiver must find the frame inside a run.
+                if n.last == 0 {
+                    n.write(port, &[0x5A], &mut stats);
+                }
+            }
+        }
+        let mut write_timeout_raised = false;
         while later.front().is_some_and(|o| o.0 <= now) {
             let Some((_, m)) = later.pop_front() else {
                 break;
             };
+            if noisy {
+                stats.frames_garbled += 1;
+                stats.samples_garbled += u64::from(matches!(m, Message::Sample(_)));
+                continue;
+            }
             let Some(n) = module_wire(c.id, &m, &mut faults, &mut buf) else {
                 continue;
             };
             // Hand the frame over when a UART would have finished sending it.
             line_free = clock.now().max(line_free) + c.wire_time(n);
             pace_until(clock, line_free);
+            if flooding && !write_timeout_raised {
+                // The flood keeps the port's buffer full: wait for room rather than tear a frame.
+                let _ = port.set_timeout(Duration::from_millis(100));
+                write_timeout_raised = true;
+            }
             match port.write_all(&buf[..n]) {
-                Ok(()) => stats.frames_sent += 1,
+                Ok(()) => {
+                    stats.frames_sent += 1;
+                    if let Message::Sample(s) = m {
+                        if noise.as_ref().is_some_and(|n| n.ended)
+                            && stats.first_seq_after_garbage.is_none()
+                        {
+                            stats.first_seq_after_garbage = Some(s.seq);
+                        }
+                    }
+                }
                 Err(_) => stats.write_failures += 1,
             }
+        }
+        if let (Some(f), true) = (flood.as_mut(), flooding) {
+            let _ = port.set_timeout(Duration::from_millis(1));
+            f.write(port);
+            stats.flood_frames = f.frames();
         }
     }
     let give_up = clock.now() + Duration::from_secs(1);
@@ -330,6 +503,21 @@ pub fn serve_serial<P: Plant>(
         clock.sleep(Duration::from_millis(1));
     }
     Ok(stats)
+}
+
+impl Noise {
+    fn write(&mut self, port: &mut dyn SerialPort, bytes: &[u8], stats: &mut ServeStats) {
+        if bytes.is_empty() {
+            return;
+        }
+        // Counted as sent whether or not the peer takes them: noise has no frames to lose.
+        self.written += bytes.len() as u64;
+        if port.write_all(bytes).is_ok() {
+            stats.garbage_bytes += bytes.len() as u64;
+            stats.garbage_nonzero_bytes += bytes.iter().filter(|&&b| b != 0).count() as u64;
+            self.last = bytes[bytes.len() - 1];
+        }
+    }
 }
 
 /// A mock module on a CAN bus. [`CanNode::pump`] runs it up to now once (for a test that steps
