@@ -275,3 +275,40 @@ fn set_up_refuses_a_servo_whose_answers_stay_damaged() {
         "{e}"
     );
 }
+
+#[test]
+fn a_servo_in_hardware_error_is_still_read_its_alerts_counted_and_its_torque_is_off() {
+    let clock = Clock::virtual_clock();
+    let (mock, mut sources) = chain(&[1, 2], ChainOptions::default(), &clock);
+    let speeds = [2.0, 2.0];
+    for k in 0..20 {
+        assert_eq!(run_tick(&mut sources, k, &speeds).1, [true; 2]);
+        clock.advance(PERIOD);
+    }
+    // Servo 2 overloads (Hardware Error Status 0x20): it shuts its torque off and every status
+    // packet it sends carries the alert bit, as the real servo does.
+    assert!(mock.set_hardware_error(2, 0x20));
+    let mut speed_2 = Vec::new();
+    for k in 20..60 {
+        let (samples, ok) = run_tick(&mut sources, k, &speeds);
+        // Its answers are good data: both servos read every tick.
+        assert_eq!(ok, [true; 2], "tick {k}");
+        speed_2.push(value(&samples, 2, Quantity::Speed).unwrap());
+        clock.advance(PERIOD);
+    }
+    assert_eq!(
+        (sources[0].hardware_alerts(), sources[1].hardware_alerts()),
+        (0, 40)
+    );
+    // Torque off: its speed decays from 2 rad/s towards 0 while servo 1 keeps 2 rad/s.
+    assert_eq!(
+        mock.table(2, rig_drivers::dynamixel::control_table::TORQUE_ENABLE),
+        Some(0)
+    );
+    assert!(speed_2[0] > 1.5, "{speed_2:?}");
+    assert!(speed_2[39].abs() < 0.1, "{speed_2:?}");
+    let (samples, _) = run_tick(&mut sources, 60, &speeds);
+    assert!((value(&samples, 1, Quantity::Speed).unwrap() - 2.0).abs() < 0.03);
+    let h = sources[1].health().unwrap();
+    assert_eq!((h.frames, h.timeouts), (61, 0));
+}

@@ -17,6 +17,8 @@
 //!   queue on): asserted after a single-shot conversion until the next starts, an 8 µs pulse per
 //!   conversion in continuous mode.
 //! - the general-call reset (0x00, 0x06) restores power-up state.
+//! - a fault knob, [`MockAds1115::with_nack_burst`]: from a given time the chip NACKs a number
+//!   of transactions in a row (a chip browning out, a glitching bus), its registers untouched.
 
 use std::time::Duration;
 
@@ -88,6 +90,12 @@ pub struct MockAds1115 {
     last_end: Option<Duration>,
     conversions: u64,
     conversions_started: u64,
+    /// NACK bursts still to come: (clock time, transactions), in time order.
+    nack_bursts: Vec<(Duration, u32)>,
+    /// Transactions still to NACK in the burst under way.
+    nacks_left: u32,
+    /// Transactions NACKed so far.
+    nacked: u64,
 }
 
 impl MockAds1115 {
@@ -110,7 +118,39 @@ impl MockAds1115 {
             last_end: None,
             conversions: 0,
             conversions_started: 0,
+            nack_bursts: Vec::new(),
+            nacks_left: 0,
+            nacked: 0,
         }
+    }
+
+    /// From clock time `at`, NACK the next `transactions` transactions addressed to the chip,
+    /// writes and reads alike, at their first byte; the registers and conversions go on
+    /// untouched. Several bursts may be set.
+    pub fn with_nack_burst(mut self, at: Duration, transactions: u32) -> Self {
+        let i = self.nack_bursts.partition_point(|b| b.0 <= at);
+        self.nack_bursts.insert(i, (at, transactions));
+        self
+    }
+
+    /// Transactions NACKed so far by [`MockAds1115::with_nack_burst`].
+    pub fn nacked(&self) -> u64 {
+        self.nacked
+    }
+
+    /// Whether this transaction is NACKed (a burst due now or under way).
+    fn nack_now(&mut self) -> bool {
+        let now = self.clock.now();
+        while self.nack_bursts.first().is_some_and(|b| b.0 <= now) {
+            let (_, n) = self.nack_bursts.remove(0);
+            self.nacks_left = self.nacks_left.saturating_add(n);
+        }
+        if self.nacks_left == 0 {
+            return false;
+        }
+        self.nacks_left -= 1;
+        self.nacked += 1;
+        true
     }
 
     /// Feeds analog input `ain` (0..=3; others ignored) from a signal, volts against GND.
@@ -406,6 +446,9 @@ impl MockAds1115 {
 impl I2cDevice for MockAds1115 {
     fn write(&mut self, bytes: &[u8]) -> Result<(), Nack> {
         self.update();
+        if self.nack_now() {
+            return Err(Nack { byte_index: 0 });
+        }
         let Some((&pointer, data)) = bytes.split_first() else {
             return Ok(()); // address-only probe
         };
@@ -429,6 +472,9 @@ impl I2cDevice for MockAds1115 {
 
     fn read(&mut self, buf: &mut [u8]) -> Result<(), Nack> {
         self.update();
+        if self.nack_now() {
+            return Err(Nack { byte_index: 0 });
+        }
         let bytes = self.register_value(self.pointer).to_be_bytes();
         for (i, b) in buf.iter_mut().enumerate() {
             *b = bytes[i % 2];

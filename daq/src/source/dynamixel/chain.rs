@@ -99,6 +99,11 @@ pub(super) struct Slot {
     pub last_error: String,
     pub answers: u64,
     pub timeouts: u64,
+    /// Answers that carried the alert bit (a hardware error: the servo has turned its torque
+    /// off until it is rebooted).
+    pub alerts: u64,
+    /// Whether its last answer carried the alert bit.
+    alerting: bool,
 }
 
 /// What a transaction counted, for the benchmark and the tests.
@@ -161,6 +166,8 @@ impl<P: Port> Chain<P> {
                 last_error: String::new(),
                 answers: 0,
                 timeouts: 0,
+                alerts: 0,
+                alerting: false,
             });
         }
         bus.set_timeout(options.response_slack);
@@ -266,9 +273,30 @@ impl<P: Port> Chain<P> {
         let now = self.clock.now();
         let slot = &mut self.slots[i];
         let data = match r {
-            Ok(d) => d,
-            // Processed, with the alert bit of a hardware error: the data is good.
-            Err(Error::Alert { params, .. }) => params,
+            Ok(d) => {
+                if std::mem::take(&mut slot.alerting) {
+                    tracing::info!(
+                        "dynamixel {} (id {}): hardware error cleared at tick {tick}",
+                        slot.servo.name,
+                        slot.servo.id
+                    );
+                }
+                d
+            }
+            // Processed, with the alert bit of a hardware error: the data is good, but the
+            // servo has shut its torque off, so its wheel no longer follows the commands.
+            Err(Error::Alert { params, .. }) => {
+                slot.alerts += 1;
+                if !std::mem::replace(&mut slot.alerting, true) {
+                    tracing::warn!(
+                        "dynamixel {} (id {}) reports a hardware error at tick {tick} (alert bit): \
+                         its torque is off until it is rebooted; see its Hardware Error Status(70)",
+                        slot.servo.name,
+                        slot.servo.id
+                    );
+                }
+                params
+            }
             Err(e) => {
                 if matches!(e, Error::Timeout { .. } | Error::Crc { .. }) {
                     slot.timeouts += 1;

@@ -120,6 +120,12 @@ impl<P: Port + Send> DynamixelSource<P> {
     pub fn chain_stats(&self) -> ChainStats {
         self.lock().stats
     }
+
+    /// This servo's answers that carried the alert bit of a hardware error, so far (each is
+    /// still recorded: the readings are good, but the servo's torque is off).
+    pub fn hardware_alerts(&self) -> u64 {
+        self.lock().slots[self.index].alerts
+    }
 }
 
 impl<P: Port + Send> Source for DynamixelSource<P> {

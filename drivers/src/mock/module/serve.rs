@@ -530,6 +530,11 @@ pub struct CanNode<P: Plant, T: CanTransport> {
     decoder: CanDecoder,
     faults: Impairments,
     out: Vec<Outgoing>,
+    /// Off the bus (a transceiver that dropped out, a loose connector): the module runs on but
+    /// hears nothing and sends nothing; what it would have sent is counted.
+    pub mute: bool,
+    /// Frames not sent while muted.
+    pub muted_frames: u64,
 }
 
 impl<P: Plant, T: CanTransport> std::fmt::Debug for CanNode<P, T> {
@@ -553,6 +558,8 @@ impl<P: Plant, T: CanTransport> CanNode<P, T> {
             decoder: CanDecoder::new(),
             faults,
             out: Vec::new(),
+            mute: false,
+            muted_frames: 0,
         }
     }
 
@@ -561,6 +568,9 @@ impl<P: Plant, T: CanTransport> CanNode<P, T> {
         let mut wait = wait;
         while let Some(f) = self.transport.recv_frame(wait)? {
             wait = Duration::ZERO;
+            if self.mute {
+                continue;
+            }
             if let Some(frame) = self.decoder.push(&f) {
                 self.module.handle_at(now, &frame, &mut self.out);
             }
@@ -569,7 +579,9 @@ impl<P: Plant, T: CanTransport> CanNode<P, T> {
         let id = self.module.id();
         for (_, m) in std::mem::take(&mut self.out) {
             for f in self.encoder.encode(&m, id)?.iter() {
-                if !self.faults.drop_frame() {
+                if self.mute {
+                    self.muted_frames += 1;
+                } else if !self.faults.drop_frame() {
                     self.transport.send_frame(f)?;
                 }
             }
