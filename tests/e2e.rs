@@ -14,6 +14,8 @@ mod export_cli;
 mod hil_cli;
 #[path = "e2e/hil_lockstep.rs"]
 mod hil_lockstep;
+#[path = "e2e/output_faults.rs"]
+mod output_faults;
 #[path = "../daq/tests/common/mod.rs"]
 mod python_probe;
 #[path = "e2e/real_time.rs"]

@@ -206,6 +206,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             out_dir.display()
         );
     }
+    // A file further up would only fail when the folder is made, after the devices are
+    // opened: say so before any of them is touched.
+    if let Some(file) = out_dir
+        .ancestors()
+        .skip(1)
+        .find(|p| !p.as_os_str().is_empty() && p.exists())
+        .filter(|p| !p.is_dir())
+    {
+        anyhow::bail!(
+            "{} cannot be made: {} is a file, not a folder: give --out a folder",
+            out_dir.display(),
+            file.display()
+        );
+    }
     let stop = StopFlag::new();
     // Installed before any device is opened: a SIGTERM from now on finishes cleanly.
     let _signals = SignalGuard::install(stop.clone()).context("cannot install signal handlers")?;

@@ -251,6 +251,8 @@ pub struct ServeStats {
     pub write_failures: u64,
     /// `STOP_ALL`s received for this module (its id or broadcast).
     pub stops_received: u64,
+    /// `COMMAND`s received for this module (its id or broadcast): what can turn its motor.
+    pub commands_received: u64,
     /// Random bytes sent as line noise ([`ModuleConfig::garbage_ms`](super::ModuleConfig)).
     pub garbage_bytes: u64,
     /// Of those, the bytes other than `0x00`: what a receiver has to skip (a `0x00` only ends
@@ -415,10 +417,12 @@ pub fn serve_serial<P: Plant>(
                 let t = clock.now();
                 for f in dec.frames(&rx[..n]) {
                     stats.frames_received += 1;
-                    if matches!(f.message, Message::StopAll)
-                        && (f.module == c.id || f.module == crate::link::BROADCAST)
-                    {
-                        stats.stops_received += 1;
+                    if f.module == c.id || f.module == crate::link::BROADCAST {
+                        match f.message {
+                            Message::StopAll => stats.stops_received += 1,
+                            Message::Command(_) => stats.commands_received += 1,
+                            _ => {}
+                        }
                     }
                     module.handle_at(t, &f, &mut out);
                 }
