@@ -14,7 +14,7 @@ SUDO=""
 $SUDO apt-get update -qq
 $SUDO apt-get install -y -qq --no-install-recommends \
   gcc-avr avr-libc arduino-core-avr arduino-mk simavr libsimavr-dev libsimavrparts1 libelf-dev \
-  pkg-config make gcc libc6-dev python3 python3-venv sigrok-cli tmux >/dev/null
+  pkg-config make gcc libc6-dev python3 python3-venv sigrok-cli tmux faketime >/dev/null
 cd "$(dirname "$0")/.."
 [ -x .venv/bin/python3 ] || python3 -m venv .venv
 .venv/bin/python3 -m pip install --quiet --disable-pip-version-check mcap mcap-ros2-support dynamixel-sdk \

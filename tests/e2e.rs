@@ -36,3 +36,5 @@ mod tui_cli;
 mod util;
 #[path = "e2e/virtual_time.rs"]
 mod virtual_time;
+#[path = "e2e/wall_clock.rs"]
+mod wall_clock;
