@@ -3,7 +3,8 @@
 # assumed present): tmux (the terminal UI's end-to-end test runs `rig tui` in a pane), the AVR
 # toolchain and simulator for the reference firmware test (with make and a host C compiler for
 # its simavr harness), sigrok-cli (rig calibrate reads meters through it; its `demo` driver
-# stands in for one in the tests), and the Python `mcap` reader that checks rig's
+# stands in for one in the tests), faketime (libfaketime steps the wall clock under a recording
+# in a test), and the Python `mcap` reader that checks rig's
 # recordings independently of rig's own code, in a virtualenv at .venv/ (Debian's own Python is
 # externally managed and refuses `pip install`; the tests look for .venv/bin/python3 first, or
 # take the interpreter from RIG_PYTHON). pandas reads `rig export`'s tables as a user would;
