@@ -275,7 +275,8 @@ fn a_module_that_streams_then_goes_silent_is_a_timeout_with_no_phantom_frames() 
         .expect("open");
     let id = identify(&mut link, &clock, 3, ANSWER).expect("IDENTITY");
     assert_eq!(id.sample_period_us, 5000);
-    // HEARTBEAT(RUNNING) starts the stream with the motor stopped, so no watchdog stops it.
+    // HEARTBEAT(RUNNING) starts the stream with the motor stopped; the watchdog arms with the
+    // stream whatever the motor does, so a HEARTBEAT(IDLE) every 5 samples (25 ms) feeds it.
     link.send(
         3,
         &Message::Heartbeat {
@@ -289,7 +290,15 @@ fn a_module_that_streams_then_goes_silent_is_a_timeout_with_no_phantom_frames() 
             Some(Frame {
                 module: 3,
                 message: Message::Sample(s),
-            }) => seqs.push(s.seq),
+            }) => {
+                seqs.push(s.seq);
+                if seqs.len() % 5 == 0 {
+                    let idle = Message::Heartbeat {
+                        state: ModuleState::Idle,
+                    };
+                    link.send(3, &idle).expect("send");
+                }
+            }
             other => panic!("expected a SAMPLE from module 3, got {other:?}"),
         }
     }
@@ -559,4 +568,58 @@ fn a_threaded_link_reopens_a_vanished_port_in_the_background_and_never_blocks() 
         assert_eq!(f.map(|f| f.message), Some(Message::TimeSync { token: 3 }));
         (master, slave) = (m2, s2);
     }
+}
+
+/// The mock module answers every frame it discards with `FAULT BAD_FRAME`, the running count as
+/// its detail: a frame with a bad CRC is one, an over-long run (200 bytes without a `0x00`) is
+/// one however long, and an empty run between two `0x00` is none.
+#[test]
+fn the_mock_module_answers_each_discarded_frame_with_fault_bad_frame() {
+    let (master, _slave, pts) = pty();
+    let clock = Clock::monotonic();
+    let stop = Arc::new(AtomicBool::new(false));
+    let server = {
+        let (clock, stop) = (clock.clone(), Arc::clone(&stop));
+        thread::spawn(move || {
+            let mut master = master;
+            let mut module = MockModule::new(ModuleConfig::default(), clock.clone()).unwrap();
+            serve_serial(&mut module, &mut master, &clock, &stop)
+        })
+    };
+    let mut link = SerialLink::open(&pts, 115_200).expect("open");
+    let mut bad_crc = wire(&Message::Identify, 1);
+    // The CRC's first byte (never 0x00 in this frame's COBS), one bit flipped to another
+    // non-zero value: the run still ends where it did.
+    let at = bad_crc.len() - 3;
+    bad_crc[at] ^= if bad_crc[at] == 0x01 { 0x02 } else { 0x01 };
+    link.write_raw(&bad_crc).unwrap();
+    link.write_raw(&[0, 0, 0]).unwrap();
+    link.write_raw(&[0x55; 200]).unwrap();
+    link.write_raw(&[0]).unwrap();
+    link.write_raw(&wire(&Message::Identify, 1)).unwrap();
+    let mut got = Vec::new();
+    while got.len() < 3 {
+        match link.recv(Duration::from_secs(2)).expect("recv") {
+            Some(f) => got.push(f.message),
+            None => break,
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    server.join().unwrap().unwrap();
+    use rig_drivers::link::FaultCode;
+    assert_eq!(
+        got[..2],
+        [
+            Message::Fault {
+                code: FaultCode::BadFrame,
+                detail: 1
+            },
+            Message::Fault {
+                code: FaultCode::BadFrame,
+                detail: 2
+            },
+        ],
+        "{got:?}"
+    );
+    assert!(matches!(got[2], Message::Identity(_)), "{got:?}");
 }

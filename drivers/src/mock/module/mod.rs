@@ -349,10 +349,6 @@ impl<P: Plant> MockModule<P> {
         }
     }
 
-    fn motor_running(&self) -> bool {
-        self.drive != Drive::Stopped || self.pending.iter().any(|(_, d)| *d != Drive::Stopped)
-    }
-
     /// The host time of the next thing the module does on its own (sample, lagged drive
     /// change, watchdog), if any.
     pub fn next_event(&self) -> Option<Duration> {
@@ -360,8 +356,7 @@ impl<P: Plant> MockModule<P> {
         let mut consider = |t: Duration| next = Some(next.map_or(t, |n| n.min(t)));
         if self.streaming {
             consider(self.config.host_time_of(self.next_sample_us));
-        }
-        if self.motor_running() {
+            // The watchdog arms with the stream, whatever the motor output (protocol §6).
             consider(self.last_feed + WATCHDOG);
         }
         next
@@ -400,13 +395,15 @@ impl<P: Plant> MockModule<P> {
                 self.drive = d;
                 self.pending.pop_front();
             }
-            if self.motor_running() && e >= self.last_feed + WATCHDOG {
+            if self.streaming && e >= self.last_feed + WATCHDOG {
                 self.stop();
+                // The detail is the silence, ms (as the reference firmware sends it).
+                let silence_ms = (e - self.last_feed).as_millis();
                 out.push((
                     e,
                     Message::Fault {
                         code: FaultCode::Watchdog,
-                        detail: 0,
+                        detail: u16::try_from(silence_ms).unwrap_or(u16::MAX),
                     },
                 ));
             }

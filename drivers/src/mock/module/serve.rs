@@ -69,6 +69,26 @@ impl Impairments {
     }
 }
 
+/// A `FAULT BAD_FRAME` for each frame the module's decoder discarded since the last call, each
+/// with the running count as its detail (docs/protocol.md: one per run that fails COBS, length,
+/// CRC, version or payload-length checks; an over-long run is one however long it is; a
+/// well-formed frame of a reserved type or for another id is ignored, not bad).
+fn bad_frame_faults(dec: &Decoder, reported: &mut u64, t: Duration, out: &mut Vec<Outgoing>) {
+    let c = dec.counters();
+    let discarded = c.cobs_errors + c.runts + c.crc_errors + c.bad_version + c.bad_length;
+    while *reported < discarded {
+        *reported += 1;
+        out.push((
+            t,
+            Message::Fault {
+                code: crate::link::FaultCode::BadFrame,
+                // The running count, wrapping at 65536 as the wire's u16 does.
+                detail: *reported as u16,
+            },
+        ));
+    }
+}
+
 /// Encode one outgoing message as the module's wire bytes, with faults. `None`: dropped.
 fn module_wire(
     module: u8,
@@ -102,6 +122,8 @@ pub struct ModuleLink<P: Plant = super::DcMotor> {
     /// Arrival time of the frame `recv` returned last.
     last_arrival: Option<Duration>,
     scratch: Vec<Outgoing>,
+    /// Discarded frames already answered with `FAULT BAD_FRAME`.
+    bad_frames: u64,
     /// Silence the module (it goes on running but sends nothing): a module that stops answering.
     pub mute: bool,
 }
@@ -132,6 +154,7 @@ impl<P: Plant> ModuleLink<P> {
             host_frames: VecDeque::new(),
             last_arrival: None,
             scratch: Vec::new(),
+            bad_frames: 0,
             mute: false,
         }
     }
@@ -161,6 +184,12 @@ impl<P: Plant> ModuleLink<P> {
             while !rest.is_empty() {
                 let (used, f) = self.module_dec.push(rest);
                 rest = &rest[used..];
+                bad_frame_faults(
+                    &self.module_dec,
+                    &mut self.bad_frames,
+                    at,
+                    &mut self.scratch,
+                );
                 if let Some(f) = f {
                     self.module.handle_at(at, &f, &mut self.scratch);
                 }
@@ -397,6 +426,7 @@ pub fn serve_serial<P: Plant>(
         None => None,
     };
     let mut garbage = Vec::new();
+    let mut bad_frames = 0u64;
     while !stop.load(Ordering::Relaxed) {
         let now = clock.now();
         let flooding = flood
@@ -415,7 +445,13 @@ pub fn serve_serial<P: Plant>(
                 rx_free = rx_free.max(clock.now()) + c.wire_time(n);
                 pace_until(clock, rx_free);
                 let t = clock.now();
-                for f in dec.frames(&rx[..n]) {
+                let mut rest = &rx[..n];
+                while !rest.is_empty() {
+                    let (used, f) = dec.push(rest);
+                    rest = &rest[used..];
+                    // The frames discarded on the way, in their order with the good one.
+                    bad_frame_faults(&dec, &mut bad_frames, t, &mut out);
+                    let Some(f) = f else { continue };
                     stats.frames_received += 1;
                     if f.module == c.id || f.module == crate::link::BROADCAST {
                         match f.message {

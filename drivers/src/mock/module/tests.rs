@@ -211,3 +211,64 @@ fn a_muted_module_is_a_timeout_in_virtual_time() {
     );
     assert_eq!(clock.now(), Duration::from_millis(250));
 }
+
+#[test]
+fn the_watchdog_arms_with_the_stream_at_zero_duty_and_reports_the_silence_in_ms() {
+    let clock = Clock::virtual_clock();
+    let module = MockModule::new(ModuleConfig::default(), clock.clone()).unwrap();
+    let mut link = ModuleLink::new(module, clock.clone());
+    // Zero duty: the motor never runs, the stream does.
+    link.send(1, &cmd(1, Mode::Duty, 0)).unwrap();
+    let mut samples = 0;
+    let detail = loop {
+        match link.recv(Duration::from_millis(50)).unwrap() {
+            Some(Frame {
+                message: Message::Fault { code, detail },
+                ..
+            }) => {
+                assert_eq!(code, FaultCode::Watchdog);
+                break detail;
+            }
+            Some(_) => samples += 1,
+            None => panic!("no watchdog fault at zero duty"),
+        }
+    };
+    assert_eq!(samples, 20);
+    // 100 ms of silence, reported in ms.
+    assert_eq!(detail, 100);
+    assert!(!link.module().is_streaming());
+}
+
+#[test]
+fn a_heartbeat_of_any_state_feeds_the_watchdog_and_only_running_starts_the_stream() {
+    let clock = Clock::virtual_clock();
+    let module = MockModule::new(ModuleConfig::default(), clock.clone()).unwrap();
+    let mut link = ModuleLink::new(module, clock.clone());
+    let beat = |state| Message::Heartbeat { state };
+    // IDLE and a reserved state start nothing.
+    link.send(1, &beat(ModuleState::Idle)).unwrap();
+    link.send(1, &beat(ModuleState::Reserved(9))).unwrap();
+    assert_eq!(link.recv(Duration::from_millis(20)).unwrap(), None);
+    link.send(1, &beat(ModuleState::Running)).unwrap();
+    // Fed every 50 ms by IDLE, FAULT and a reserved state in turn, it streams 300 ms on.
+    let mut samples = 0;
+    for state in [
+        ModuleState::Idle,
+        ModuleState::Fault,
+        ModuleState::Reserved(3),
+        ModuleState::Reserved(255),
+        ModuleState::Idle,
+        ModuleState::Idle,
+    ] {
+        let until = clock.now() + Duration::from_millis(50);
+        while let Some(f) = link.recv(until.saturating_sub(clock.now())).unwrap() {
+            assert!(matches!(f.message, Message::Sample(_)), "{f:?}");
+            samples += 1;
+        }
+        link.send(1, &beat(state)).unwrap();
+    }
+    assert!(link.module().is_streaming());
+    // The first sample one period after the stream started, then one a period: 59 or 60 in
+    // 300 ms (the last may still be on the wire).
+    assert!((59..=60).contains(&samples), "{samples}");
+}
