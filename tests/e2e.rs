@@ -16,6 +16,8 @@ mod foxglove;
 mod hil_cli;
 #[path = "e2e/hil_lockstep.rs"]
 mod hil_lockstep;
+#[path = "e2e/output_faults.rs"]
+mod output_faults;
 #[path = "../daq/tests/common/mod.rs"]
 mod python_probe;
 #[path = "e2e/real_time.rs"]
@@ -36,3 +38,5 @@ mod tui_cli;
 mod util;
 #[path = "e2e/virtual_time.rs"]
 mod virtual_time;
+#[path = "e2e/wall_clock.rs"]
+mod wall_clock;

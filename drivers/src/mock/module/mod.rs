@@ -13,7 +13,8 @@
 //! frame sent), `noise_v_rms` (sensor output noise), `seed` (noise and faults), the sensor
 //! chain (`variant`, `vcc_v`, `wiring`, `pga`, `data_rate`), the chain's own error against the
 //! true current (`sensor_gain`, `sensor_offset_a`: what a calibration has to find), the motor
-//! (`motor`), `baud` (wire pacing), `module_amps`.
+//! (`motor`), `baud` (wire pacing), `module_amps`, and on a serial wire seconds of line noise
+//! (`garbage_ms`) or a flood of frames at the port's full speed (`flood_ms`).
 //!
 //! The sensor chain is the real one in software: the motor current feeds an
 //! [`Acs712Model`](crate::mock::signal::Acs712Model) whose output is an input of a
@@ -105,6 +106,18 @@ pub struct ModuleConfig {
     pub fault_current_a: f64,
     /// When [`ModuleConfig::fault_current_a`] starts, ms after the stream started.
     pub fault_after_ms: u64,
+    /// Line noise on a serial wire ([`serve::serve_serial`] only): for this long, ms, the
+    /// module sends random bytes at its baud instead of its frames (which are lost, its
+    /// sequence going on). 0: none.
+    pub garbage_ms: u64,
+    /// When [`ModuleConfig::garbage_ms`] starts, ms after the stream first started.
+    pub garbage_after_ms: u64,
+    /// A runaway sender on a serial wire ([`serve::serve_serial`] only): for this long, ms,
+    /// the module writes valid `HEARTBEAT IDLE` frames as fast as the port takes them, between
+    /// its own frames. 0: none.
+    pub flood_ms: u64,
+    /// When [`ModuleConfig::flood_ms`] starts, ms after the stream first started.
+    pub flood_after_ms: u64,
 }
 
 impl Default for ModuleConfig {
@@ -133,6 +146,10 @@ impl Default for ModuleConfig {
             sample_after_command_us: None,
             fault_current_a: 0.0,
             fault_after_ms: 0,
+            garbage_ms: 0,
+            garbage_after_ms: 0,
+            flood_ms: 0,
+            flood_after_ms: 0,
         }
     }
 }
@@ -332,10 +349,6 @@ impl<P: Plant> MockModule<P> {
         }
     }
 
-    fn motor_running(&self) -> bool {
-        self.drive != Drive::Stopped || self.pending.iter().any(|(_, d)| *d != Drive::Stopped)
-    }
-
     /// The host time of the next thing the module does on its own (sample, lagged drive
     /// change, watchdog), if any.
     pub fn next_event(&self) -> Option<Duration> {
@@ -343,8 +356,7 @@ impl<P: Plant> MockModule<P> {
         let mut consider = |t: Duration| next = Some(next.map_or(t, |n| n.min(t)));
         if self.streaming {
             consider(self.config.host_time_of(self.next_sample_us));
-        }
-        if self.motor_running() {
+            // The watchdog arms with the stream, whatever the motor output (protocol §6).
             consider(self.last_feed + WATCHDOG);
         }
         next
@@ -383,13 +395,15 @@ impl<P: Plant> MockModule<P> {
                 self.drive = d;
                 self.pending.pop_front();
             }
-            if self.motor_running() && e >= self.last_feed + WATCHDOG {
+            if self.streaming && e >= self.last_feed + WATCHDOG {
                 self.stop();
+                // The detail is the silence, ms (as the reference firmware sends it).
+                let silence_ms = (e - self.last_feed).as_millis();
                 out.push((
                     e,
                     Message::Fault {
                         code: FaultCode::Watchdog,
-                        detail: 0,
+                        detail: u16::try_from(silence_ms).unwrap_or(u16::MAX),
                     },
                 ));
             }
