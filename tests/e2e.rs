@@ -10,6 +10,8 @@ mod calibrate_cli;
 mod cli;
 #[path = "e2e/export_cli.rs"]
 mod export_cli;
+#[path = "e2e/fit_cli.rs"]
+mod fit_cli;
 #[path = "e2e/hil_cli.rs"]
 mod hil_cli;
 #[path = "e2e/hil_lockstep.rs"]

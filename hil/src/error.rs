@@ -22,6 +22,9 @@ pub enum HilError {
     /// A recording could not be read.
     #[error(transparent)]
     Recording(#[from] rig_daq::error::Error),
+    /// The analysis of a recording failed (a lag that cannot be found, a trace too short).
+    #[error(transparent)]
+    Analysis(#[from] crate::analysis::AnalysisError),
     /// A CSV file (a replayed export) is malformed.
     #[error("{}:{line}:{column}: {message}", path.display())]
     Csv {
@@ -185,8 +188,8 @@ pub enum HilError {
         /// The parameters that can be fitted, comma separated.
         known: String,
     },
-    /// The targets do not determine a free parameter: the fit is refused.
-    #[error("ill-posed fit of {configuration}: {parameter} is not constrained by the targets ({why}); leave it out of --free or add a target that depends on it")]
+    /// The targets (or the recording) do not determine a free parameter: the fit is refused.
+    #[error("ill-posed fit of {configuration}: {parameter} is not constrained by what it is fitted to ({why}); leave it out of --free, or fit to targets or a run that depend on it")]
     IllPosed {
         /// Configuration fitted.
         configuration: String,

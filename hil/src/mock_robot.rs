@@ -40,6 +40,11 @@ use crate::{HilError, Result, Scalar};
 /// left, a 7.5 ms motor + sensor lag, a 0.6 A spike of 4 ms at each reversal.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MockRobotOptions {
+    /// The robot's own parameter file, when it is not the replayed model: then these are its
+    /// parameters as they are, and the factors and the offset below do not apply (the lag and
+    /// the spike still do). A recording of such a robot has parameters known exactly, to fit
+    /// back from.
+    pub own_params: Option<OwnParams>,
     /// Factor on every friction of the model (gearbox Coulomb and viscous, rolling, scrub,
     /// roller).
     pub friction_scale: Scalar,
@@ -58,6 +63,7 @@ pub struct MockRobotOptions {
 impl Default for MockRobotOptions {
     fn default() -> Self {
         MockRobotOptions {
+            own_params: None,
             friction_scale: 1.2,
             inertia_scale: 1.15,
             com_offset_m: (0.01, 0.005),
@@ -69,8 +75,14 @@ impl Default for MockRobotOptions {
 }
 
 impl MockRobotOptions {
-    /// The "true" parameters of the mock robot: `model` changed by these options.
+    /// The "true" parameters of the mock robot: its own file's, or `model` changed by these
+    /// options.
     pub fn true_params(&self, model: &Params) -> Params {
+        if let Some(own) = &self.own_params {
+            let mut p = own.params.clone();
+            p.name = format!("{} (mock robot)", own.params.name);
+            return p;
+        }
         let mut p = model.clone();
         let f = self.friction_scale;
         p.motor.coulomb_friction_nm *= f;
@@ -85,6 +97,47 @@ impl MockRobotOptions {
         p.body.com_y_m += self.com_offset_m.1;
         p.name = format!("{} (mock robot)", model.name);
         p
+    }
+}
+
+/// A mock robot's own parameter file: where it came from, its text and its parameters.
+#[derive(Clone, PartialEq)]
+pub struct OwnParams {
+    /// The file (or `builtin:NAME`), as given.
+    pub origin: String,
+    /// The file's text (attached to a HIL recording as `mock-robot.toml`).
+    pub text: String,
+    /// The parameters it holds.
+    pub params: Params,
+}
+
+impl OwnParams {
+    /// Load a parameter file or a built-in configuration by name.
+    pub fn load(file_or_name: &str) -> Result<Self> {
+        let params = Params::load(file_or_name)?;
+        let (origin, text) = match Params::builtin_toml(file_or_name) {
+            Some(t) => (format!("builtin:{file_or_name}"), t.to_owned()),
+            None => (
+                file_or_name.to_owned(),
+                std::fs::read_to_string(file_or_name).map_err(|source| HilError::Io {
+                    path: file_or_name.into(),
+                    source,
+                })?,
+            ),
+        };
+        Ok(OwnParams {
+            origin,
+            text,
+            params,
+        })
+    }
+}
+
+impl std::fmt::Debug for OwnParams {
+    // The origin only: the options are written into a recording's metadata with `{:?}`, and
+    // the parameters go in as an attachment.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:?}", self.origin)
     }
 }
 

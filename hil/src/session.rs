@@ -138,7 +138,8 @@ impl HilRun {
 /// The session metadata (key, value) and attachments of a HIL run's recording: the replay's
 /// origin and length, the model, the mock robot (`mock_robot`: one is behind the modules),
 /// each move as `hil.move.N = KIND FIRST_TICK TICKS` with the replay's tick 0 at the loop's
-/// tick `first_tick`, the model's parameter file and a replayed CSV.
+/// tick `first_tick`, the model's parameter file, the mock robot's own parameter file
+/// (`mock-robot.toml`, when it has one) and a replayed CSV.
 pub fn session_metadata(
     run: &HilMeta,
     replay: &Replay,
@@ -185,6 +186,18 @@ pub fn session_metadata(
         media_type: "application/toml".to_string(),
         data: run.model_text.clone().into_bytes(),
     }];
+    if let Some(own) = run
+        .robot
+        .as_ref()
+        .filter(|_| mock_robot)
+        .and_then(|o| o.own_params.as_ref())
+    {
+        attachments.push(SessionAttachment {
+            name: "mock-robot.toml".to_string(),
+            media_type: "application/toml".to_string(),
+            data: own.text.clone().into_bytes(),
+        });
+    }
     if let ReplaySource::Csv(path) = &run.replay {
         if let Ok(data) = std::fs::read(path) {
             attachments.push(SessionAttachment {

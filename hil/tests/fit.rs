@@ -237,3 +237,140 @@ fn the_fitted_configurations_meet_the_source_table_but_for_the_listed_rows() {
         .filter(|f| f.configuration.starts_with("diff"))
         .all(|f| f.within()));
 }
+
+/// The mock rig of diff4 with frame loss on every module.
+fn lossy_mock_diff4() -> rig_daq::config::RigConfig {
+    let text = include_str!("../../configs/mock-diff4.toml")
+        .replace("kind = \"mock\"", "kind = \"mock\"\ndrop_rate = 0.02");
+    rig_daq::config::RigConfig::parse(&text, Path::new("mock-diff4.toml")).unwrap()
+}
+
+/// diff4's file on the short square, with `lines` (`key = value` starts) replaced.
+fn diff4_text(lines: &[(&str, &str)]) -> String {
+    let mut text = Params::builtin_toml("diff4")
+        .unwrap()
+        .replace("side_m = 1.0 ", "side_m = 0.4 ");
+    for (old, new) in lines {
+        assert!(text.contains(old), "{old}");
+        text = text.replace(old, new);
+    }
+    text
+}
+
+#[test]
+fn a_mock_rig_recording_with_known_parameters_is_fitted_back_within_ten_percent() {
+    use rig_hil::fit::{fit_recording, RecordingFit};
+    use rig_hil::mock_robot::{MockRobotOptions, OwnParams};
+    use rig_hil::session::{run_hil, HilRun};
+
+    let dir = tempfile::tempdir().unwrap();
+    // The replayed model and the fit's start: the shipped diff4. The mock robot: its own file,
+    // 22 % more gearbox friction, 20 % less scrub, 25 % more reflected inertia.
+    let model = dir.path().join("model.toml");
+    let truth_file = dir.path().join("truth.toml");
+    std::fs::write(&model, diff4_text(&[])).unwrap();
+    std::fs::write(
+        &truth_file,
+        diff4_text(&[
+            ("coulomb_friction_nm = 0.09 ", "coulomb_friction_nm = 0.11 "),
+            (
+                "lateral_friction_coefficient = 1.5 ",
+                "lateral_friction_coefficient = 1.2 ",
+            ),
+            (
+                "reflected_inertia_kg_m2 = 0.012 ",
+                "reflected_inertia_kg_m2 = 0.015 ",
+            ),
+        ]),
+    )
+    .unwrap();
+    let model = model.to_str().unwrap();
+    let own = OwnParams::load(truth_file.to_str().unwrap()).unwrap();
+    let truth = own.params.clone();
+    let mut run = HilRun::of_model(model, "square").unwrap();
+    // The default mock robot but for its own parameters: 7.5 ms lag, a 0.6 A spike at each
+    // reversal; the modules add ACS712 noise, 40 ppm clock drift and 2 % frame loss.
+    run.robot = Some(MockRobotOptions {
+        own_params: Some(own),
+        ..MockRobotOptions::default()
+    });
+    run.record = rig_daq::daemon::RecordOptions {
+        out_dir: Some(dir.path().to_path_buf()),
+        file_name: Some("run.mcap".into()),
+        virtual_time: Some(true),
+        stream: false,
+        clock_epoch_unix_ns: Some(1_800_000_000_000_000_000),
+        ..rig_daq::daemon::RecordOptions::default()
+    };
+    let out = run_hil(&lossy_mock_diff4(), rig_clock::Clock::virtual_clock(), run).unwrap();
+    assert!(out.summary.drops.total() > 50, "{:?}", out.summary.drops);
+    let rec = rig_daq::reader::read(&out.summary.files[0]).unwrap();
+    assert!(rec.attachment("mock-robot.toml").is_some());
+    let data = RecordingFit::of_recording(&rec, "run.mcap").unwrap();
+    assert_eq!(data.configuration, "diff4");
+    let start = Params::from_file(Path::new(model)).unwrap();
+    let free: Vec<FreeParameter> = [
+        "motor.coulomb_friction_nm",
+        "ground.lateral_friction_coefficient",
+        "motor.reflected_inertia_kg_m2",
+    ]
+    .iter()
+    .map(|n| FreeParameter::parse(n).unwrap())
+    .collect();
+    let outcome = fit_recording(&start, &data, &free).unwrap();
+    println!(
+        "{} model runs, lag {:.2} ms (analysis {:.2} ms), RMS {:?} -> {:?} A",
+        outcome.runs,
+        outcome.lag_s * 1e3,
+        outcome.start_lag_s * 1e3,
+        outcome.rms_start_a,
+        outcome.rms_fitted_a
+    );
+    for v in &outcome.values {
+        let want = get(&truth, &v.name);
+        let rel = (v.value - want) / want;
+        println!(
+            "{}: fitted {:.6} ± {:.1e}, truth {want}, start {} ({:+.2} %)",
+            v.name,
+            v.value,
+            v.sigma.unwrap_or(f64::NAN),
+            v.start,
+            100.0 * rel
+        );
+        assert!(rel.abs() < 0.10, "{}: {:+.1} %", v.name, 100.0 * rel);
+        // The start was off by 20-25 %: the fit moved.
+        assert!((v.start - want).abs() / want > 0.15, "{}", v.name);
+        assert!(v.sigma.is_some_and(|s| s.is_finite() && s > 0.0), "{v:?}");
+    }
+    // The injected 7.5 ms and what the chain adds (under 4 ms, hil/tests/lockstep.rs).
+    assert!(
+        outcome.lag_s > 0.0075 && outcome.lag_s < 0.0115,
+        "{}",
+        outcome.lag_s
+    );
+    for (before, after) in outcome.rms_start_a.iter().zip(&outcome.rms_fitted_a) {
+        assert!(after < before, "RMS {before} -> {after} A");
+    }
+    // What the currents do not see is refused by name: diff4 has no rollers.
+    let err = fit_recording(
+        &start,
+        &data,
+        &[FreeParameter::parse("ground.roller_friction_coefficient").unwrap()],
+    )
+    .unwrap_err();
+    assert!(
+        matches!(&err, HilError::IllPosed { parameter, .. } if parameter == "ground.roller_friction_coefficient"),
+        "{err}"
+    );
+    // The recording fixes the commands, so the path's own parameters are not the robot's.
+    let err = fit_recording(
+        &start,
+        &data,
+        &[FreeParameter::parse("trajectory.acceleration_m_s2").unwrap()],
+    )
+    .unwrap_err();
+    assert!(
+        err.to_string().contains("which the recording fixes"),
+        "{err}"
+    );
+}

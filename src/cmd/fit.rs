@@ -1,5 +1,6 @@
-//! `rig fit`: identify a configuration's uncertain parameters from target segment currents, or
-//! report the model's figures beside the targets (`--report`).
+//! `rig fit`: identify a configuration's uncertain parameters from target segment currents or
+//! from a HIL recording's measured currents (`--recording`), or report the model's figures
+//! beside the targets (`--report`).
 
 use std::fmt::Write as _;
 use std::io::Write;
@@ -7,19 +8,30 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
-use rig_hil::fit::{self, FigureResult, FitOutcome, FreeParameter, TargetFile};
+use rig_hil::fit::{
+    self, FigureResult, FitOutcome, FreeParameter, RecordingFit, RecordingFitOutcome, TargetFile,
+};
 use rig_hil::Params;
 
 /// Arguments of `rig fit`.
 #[derive(Debug, Clone, PartialEq, clap::Args)]
 pub struct Args {
     /// Configuration to fit: a parameter TOML file or a built-in name. With --report, only this
-    /// one (default: every configuration the targets name, from the built-in files).
+    /// one (default: every configuration the targets name, from the built-in files). With
+    /// --recording, the model to start from (default: the recording's attached model file).
     #[arg(long)]
     pub config: Option<String>,
     /// Target segment currents (e.g. hil/targets/source-simulated.toml).
-    #[arg(long)]
-    pub targets: PathBuf,
+    #[arg(
+        long,
+        required_unless_present = "recording",
+        conflicts_with = "recording"
+    )]
+    pub targets: Option<PathBuf>,
+    /// Fit to this HIL recording's measured currents instead (aligned by the analysis's lag,
+    /// the model driven by the recorded commands).
+    #[arg(long, value_name = "RUN.mcap", conflicts_with = "report")]
+    pub recording: Option<PathBuf>,
     /// Parameters to fit, comma separated, each `name` or `name=lo:hi` (default: the file's
     /// `assumed` ones that a fit may change).
     #[arg(long, value_delimiter = ',')]
@@ -38,7 +50,13 @@ pub struct Args {
 
 /// Run `rig fit`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let targets = TargetFile::from_file(&args.targets)?;
+    if let Some(recording) = &args.recording {
+        return run_recording(&args, recording);
+    }
+    let Some(targets_path) = &args.targets else {
+        anyhow::bail!("rig fit needs --targets or --recording");
+    };
+    let targets = TargetFile::from_file(targets_path)?;
     if args.report {
         return report(&args, &targets);
     }
@@ -50,37 +68,24 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Some(t) => t.to_owned(),
         None => std::fs::read_to_string(config).with_context(|| format!("cannot read {config}"))?,
     };
-    let names = if args.free.is_empty() {
-        fit::assumed_parameters(&text)
-    } else {
-        args.free.clone()
-    };
-    let free = names
-        .iter()
-        .map(|n| FreeParameter::parse(n))
-        .collect::<Result<Vec<_>, _>>()?;
+    let free = free_parameters(&args.free, &text)?;
     if targets.of_configuration(&params.name).next().is_none() {
         anyhow::bail!(
             "{}: no target for configuration {}",
-            args.targets.display(),
+            targets_path.display(),
             params.name
         );
     }
     let outcome = fit::fit(&params, &targets, &free)
-        .with_context(|| format!("fitting {} to {}", params.name, args.targets.display()))?;
+        .with_context(|| format!("fitting {} to {}", params.name, targets_path.display()))?;
     let fitted_figures = outcome.figures.iter().filter(|f| f.fitted).count();
     let note = format!(
         "{} ({fitted_figures} figures), {}",
-        args.targets.display(),
+        targets_path.display(),
         fit::today_utc()
     );
     let new_text = fit::rewrite_params(&text, &outcome.values, &note)?;
-    let out = args.out.clone().unwrap_or_else(|| {
-        let stem = Path::new(config)
-            .file_stem()
-            .map_or_else(|| params.name.clone(), |s| s.to_string_lossy().into_owned());
-        PathBuf::from(format!("{stem}.fitted.toml"))
-    });
+    let out = out_path(&args, config, &params.name);
     std::fs::write(&out, new_text).with_context(|| format!("cannot write {}", out.display()))?;
     let mut stdout = std::io::stdout().lock();
     if args.json {
@@ -91,6 +96,119 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         writeln!(stdout, "wrote {}", out.display())?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `--free` as given, or the file's `assumed` fittable parameters.
+fn free_parameters(given: &[String], text: &str) -> anyhow::Result<Vec<FreeParameter>> {
+    let names = if given.is_empty() {
+        fit::assumed_parameters(text)
+    } else {
+        given.to_vec()
+    };
+    Ok(names
+        .iter()
+        .map(|n| FreeParameter::parse(n))
+        .collect::<Result<Vec<_>, _>>()?)
+}
+
+/// `--out`, or `<config stem>.fitted.toml` in the current folder.
+fn out_path(args: &Args, config: &str, name: &str) -> PathBuf {
+    args.out.clone().unwrap_or_else(|| {
+        let stem = Path::new(config)
+            .file_stem()
+            .map_or_else(|| name.to_owned(), |s| s.to_string_lossy().into_owned());
+        PathBuf::from(format!("{stem}.fitted.toml"))
+    })
+}
+
+/// `rig fit --recording`: the free parameters fitted to a HIL recording's measured currents.
+fn run_recording(args: &Args, recording: &Path) -> anyhow::Result<ExitCode> {
+    let data = RecordingFit::read(recording)
+        .with_context(|| format!("reading {}", recording.display()))?;
+    let (params, text, config) = match &args.config {
+        Some(config) => {
+            let params = Params::load(config)?;
+            let text = match Params::builtin_toml(config) {
+                Some(t) => t.to_owned(),
+                None => std::fs::read_to_string(config)
+                    .with_context(|| format!("cannot read {config}"))?,
+            };
+            (params, text, config.clone())
+        }
+        None => {
+            let text = data.model_text.clone().with_context(|| {
+                format!(
+                    "{} has no model.toml attached: give the model to start from with --config",
+                    recording.display()
+                )
+            })?;
+            let origin = format!("{} (model.toml)", recording.display());
+            let params = Params::from_toml_str(&text, Path::new(&origin))?;
+            let name = params.name.clone();
+            (params, text, name)
+        }
+    };
+    let free = free_parameters(&args.free, &text)?;
+    let outcome = fit::fit_recording(&params, &data, &free)
+        .with_context(|| format!("fitting {} to {}", params.name, recording.display()))?;
+    let note = format!(
+        "{} ({} samples, lag {:+.2} ms), {}",
+        recording.display(),
+        outcome.samples,
+        outcome.lag_s * 1e3,
+        fit::today_utc()
+    );
+    let new_text = fit::rewrite_params(&text, &outcome.values, &note)?;
+    let out = out_path(args, &config, &params.name);
+    std::fs::write(&out, new_text).with_context(|| format!("cannot write {}", out.display()))?;
+    let mut stdout = std::io::stdout().lock();
+    if args.json {
+        serde_json::to_writer_pretty(&mut stdout, &outcome)?;
+        writeln!(stdout)?;
+    } else {
+        write!(stdout, "{}", describe_recording(&outcome, &data))?;
+        writeln!(stdout, "wrote {}", out.display())?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A recording fit as text: alignment, values with uncertainty, RMS per wheel before and after.
+fn describe_recording(outcome: &RecordingFitOutcome, data: &RecordingFit) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{}: fitted to {} ({} on {}, {} ticks): {} samples, measurement lag {:+.2} ms \
+         (fitted with the parameters; the analysis's {:+.2} ms with the starting model); {} model \
+         runs ({})",
+        outcome.configuration,
+        outcome.recording,
+        data.model_origin,
+        data.path,
+        data.ticks(),
+        outcome.samples,
+        outcome.lag_s * 1e3,
+        outcome.start_lag_s * 1e3,
+        outcome.runs,
+        outcome.termination
+    );
+    for v in &outcome.values {
+        let sigma = v.sigma.map_or("σ unknown".into(), |s| format!("± {s:.3e}"));
+        let _ = writeln!(
+            s,
+            "  {:<42} {:>12.6} {sigma:<14} (from {}, bounds {}..{})",
+            v.name, v.value, v.start, v.lo, v.hi
+        );
+    }
+    let _ = writeln!(s, "  wheel   | RMS start (A) | RMS fitted (A)");
+    for ((w, a), b) in outcome
+        .wheels
+        .iter()
+        .zip(&outcome.rms_start_a)
+        .zip(&outcome.rms_fitted_a)
+    {
+        let _ = writeln!(s, "  {w:<7} | {a:>13.4} | {b:>14.4}");
+    }
+    s
 }
 
 /// The fit as text: values with uncertainty, then the residual of every target.

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use rig_daq::config::RigConfig;
 use rig_daq::daemon::{self, RecordOptions, SignalGuard, StopFlag};
-use rig_hil::mock_robot::MockRobotOptions;
+use rig_hil::mock_robot::{MockRobotOptions, OwnParams};
 use rig_hil::session::{run_hil_with, HilOutcome, HilProgress, HilRun, ReplaySource};
 
 /// `rig hil ...`.
@@ -57,6 +57,10 @@ pub struct RunArgs {
     /// The mock robot's mass and inertia against the model's.
     #[arg(long, default_value_t = 1.15)]
     pub robot_inertia: f64,
+    /// The mock robot's own parameter file (or a built-in name) instead of the model's changed
+    /// by --robot-friction and --robot-inertia: a robot whose parameters are known exactly.
+    #[arg(long, conflicts_with_all = ["robot_friction", "robot_inertia"])]
+    pub robot_params: Option<String>,
     /// The mock robot's current spike at each reversal, A.
     #[arg(long, default_value_t = 0.6)]
     pub robot_spike_a: f64,
@@ -95,7 +99,24 @@ fn run_run(args: RunArgs) -> anyhow::Result<ExitCode> {
     if let Some(csv) = &args.sim {
         hil.replay = ReplaySource::Csv(csv.clone());
     }
+    let own_params = args
+        .robot_params
+        .as_deref()
+        .map(OwnParams::load)
+        .transpose()
+        .context("--robot-params")?;
+    if let Some(own) = &own_params {
+        if own.params.name != hil.model.name {
+            anyhow::bail!(
+                "--robot-params {}: a {} robot cannot stand in for the {} model",
+                own.origin,
+                own.params.name,
+                hil.model.name
+            );
+        }
+    }
     hil.robot = (!args.no_mock_robot).then(|| MockRobotOptions {
+        own_params,
         lag_s: args.robot_lag_ms / 1000.0,
         friction_scale: args.robot_friction,
         inertia_scale: args.robot_inertia,

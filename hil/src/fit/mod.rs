@@ -16,6 +16,7 @@
 //! - [`rewrite_params`]: a parameter file with the fitted values, each line saying
 //!   `fitted: <what to, when>`.
 
+pub mod recording;
 pub mod targets;
 
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
@@ -23,6 +24,7 @@ use nalgebra::storage::Owned;
 use nalgebra::{DMatrix, DVector, Dyn};
 use serde::Serialize;
 
+pub use recording::{fit_recording, RecordingFit, RecordingFitOutcome};
 pub use targets::{Figure, Quantity, Target, TargetFile};
 
 use crate::params::{DriveParams, Params};
@@ -276,10 +278,27 @@ pub struct FitOutcome {
     pub params: Params,
 }
 
+/// Residuals for a parameter set and the nuisance values (see [`Nuisance`]): what a fit drives
+/// towards zero.
+type Objective<'a> = dyn Fn(&Params, &[Scalar]) -> Result<DVector<Scalar>> + 'a;
+
+/// A value fitted alongside the parameters that is not one of them (a recording's lag):
+/// unbounded, the solver works on `(value − start) / scale`. Its finite-difference steps are
+/// 10⁻³ × `scale`: a scale far above the value's own size makes them wide, which is what a
+/// value whose residuals have kinks finer than that needs.
+#[derive(Debug, Clone, PartialEq)]
+struct Nuisance {
+    /// Starting value.
+    start: Scalar,
+    /// The value's typical size, for the solver's unit and the finite-difference step.
+    scale: Scalar,
+}
+
 struct Problem<'a> {
     base: Params,
     free: &'a [FreeParameter],
-    targets: &'a TargetFile,
+    nuisance: &'a [Nuisance],
+    objective: &'a Objective<'a>,
     u: DVector<Scalar>,
     residuals: Option<DVector<Scalar>>,
     runs: std::cell::Cell<usize>,
@@ -297,18 +316,20 @@ impl Problem<'_> {
         p
     }
 
-    /// Residuals of the fitted figures for parameters `p`.
-    fn residuals_of(&self, p: &Params) -> Option<DVector<Scalar>> {
+    fn nuisance_at(&self, u: &DVector<Scalar>) -> Vec<Scalar> {
+        self.nuisance
+            .iter()
+            .zip(u.iter().skip(self.free.len()))
+            .map(|(n, &ui)| n.start + ui * n.scale)
+            .collect()
+    }
+
+    /// Residuals for parameters `p` and nuisance values `extra` (the first error is kept for
+    /// the caller).
+    fn residuals_of(&self, p: &Params, extra: &[Scalar]) -> Option<DVector<Scalar>> {
         self.runs.set(self.runs.get() + 1);
-        match evaluate(p, self.targets) {
-            Ok(figures) => {
-                let r: Vec<Scalar> = figures
-                    .iter()
-                    .filter(|f| f.fitted)
-                    .map(|f| f.residual.unwrap_or(0.0))
-                    .collect();
-                Some(DVector::from_vec(r))
-            }
+        match (self.objective)(p, extra) {
+            Ok(r) => Some(r),
             Err(e) => {
                 self.error.borrow_mut().get_or_insert(e);
                 None
@@ -316,11 +337,18 @@ impl Problem<'_> {
         }
     }
 
-    /// Forward-difference Jacobian with respect to the parameters' own values at `p`, steps of
-    /// `rel` × each range (central when `central`).
-    fn jacobian_values(&self, p: &Params, rel: Scalar, central: bool) -> Option<DMatrix<Scalar>> {
-        let r0 = self.residuals_of(p)?;
-        let mut j = DMatrix::zeros(r0.len(), self.free.len());
+    /// Finite-difference Jacobian with respect to the parameters' own values at `p` (steps of
+    /// `rel` × each range, central when `central`), then to the nuisance values (steps of
+    /// `rel` × their scale, central).
+    fn jacobian_values(
+        &self,
+        p: &Params,
+        extra: &[Scalar],
+        rel: Scalar,
+        central: bool,
+    ) -> Option<DMatrix<Scalar>> {
+        let r0 = self.residuals_of(p, extra)?;
+        let mut j = DMatrix::zeros(r0.len(), self.free.len() + extra.len());
         for (c, f) in self.free.iter().enumerate() {
             let h = rel * (f.hi - f.lo);
             let mut plus = p.clone();
@@ -329,15 +357,23 @@ impl Problem<'_> {
             // Step inwards at a bound so that the run stays within it.
             let h = if v + h > f.hi { -h } else { h };
             *slot = v + h;
-            let rp = self.residuals_of(&plus)?;
+            let rp = self.residuals_of(&plus, extra)?;
             let column = if central && v - h >= f.lo.min(v) && v - h <= f.hi.max(v) {
                 let mut minus = p.clone();
                 *field_mut(&mut minus, &f.name)? = v - h;
-                (rp - self.residuals_of(&minus)?) / (2.0 * h)
+                (rp - self.residuals_of(&minus, extra)?) / (2.0 * h)
             } else {
                 (rp - &r0) / h
             };
             j.set_column(c, &column);
+        }
+        for (c, n) in self.nuisance.iter().enumerate() {
+            let h = rel * n.scale;
+            let (mut plus, mut minus) = (extra.to_vec(), extra.to_vec());
+            plus[c] += h;
+            minus[c] -= h;
+            let column = (self.residuals_of(p, &plus)? - self.residuals_of(p, &minus)?) / (2.0 * h);
+            j.set_column(self.free.len() + c, &column);
         }
         Some(j)
     }
@@ -351,7 +387,8 @@ impl LeastSquaresProblem<Scalar, Dyn, Dyn> for Problem<'_> {
     fn set_params(&mut self, u: &DVector<Scalar>) {
         self.u.copy_from(u);
         let p = self.params_at(u);
-        self.residuals = self.residuals_of(&p);
+        let extra = self.nuisance_at(u);
+        self.residuals = self.residuals_of(&p, &extra);
     }
 
     fn params(&self) -> DVector<Scalar> {
@@ -369,7 +406,7 @@ impl LeastSquaresProblem<Scalar, Dyn, Dyn> for Problem<'_> {
             let h = 1e-3;
             let mut u = self.u.clone();
             u[c] += h;
-            let r = self.residuals_of(&self.params_at(&u))?;
+            let r = self.residuals_of(&self.params_at(&u), &self.nuisance_at(&u))?;
             j.set_column(c, &((r - r0) / h));
         }
         Some(j)
@@ -402,8 +439,49 @@ pub fn fit(params: &Params, targets: &TargetFile, free: &[FreeParameter]) -> Res
             free.len()
         )));
     }
+    let objective = |p: &Params, _: &[Scalar]| -> Result<DVector<Scalar>> {
+        let r: Vec<Scalar> = evaluate(p, targets)?
+            .iter()
+            .filter(|f| f.fitted)
+            .map(|f| f.residual.unwrap_or(0.0))
+            .collect();
+        Ok(DVector::from_vec(r))
+    };
+    let solved = solve(params, free, &[], &objective, Some("fitted figure"))?;
+    let figures = evaluate(&solved.params, targets)?;
+    Ok(FitOutcome {
+        configuration: params.name.clone(),
+        values: solved.values,
+        figures,
+        runs: solved.runs,
+        termination: solved.termination,
+        params: solved.params,
+    })
+}
+
+/// What [`solve`] found.
+struct Solved {
+    values: Vec<FittedValue>,
+    runs: usize,
+    termination: String,
+    params: Params,
+    /// The nuisance values at the solution.
+    nuisance: Vec<Scalar>,
+}
+
+/// Bounded Levenberg–Marquardt of `free` on `objective` from `params`: refuses what the
+/// residuals do not determine (before: [`check_posed`] unless `what`, naming one residual, is
+/// `None`; after: an uncertainty wider than the range), and gives each value with its σ. The `nuisance` values
+/// are fitted alongside, unbounded; the σ of the parameters includes their uncertainty.
+fn solve(
+    params: &Params,
+    free: &[FreeParameter],
+    nuisance: &[Nuisance],
+    objective: &Objective<'_>,
+    what: Option<&str>,
+) -> Result<Solved> {
     let mut start = params.clone();
-    let mut u0 = DVector::zeros(free.len());
+    let mut u0 = DVector::zeros(free.len() + nuisance.len());
     for (i, f) in free.iter().enumerate() {
         let slot = field_mut(&mut start, &f.name).ok_or_else(|| {
             HilError::Invalid(format!(
@@ -417,7 +495,8 @@ pub fn fit(params: &Params, targets: &TargetFile, free: &[FreeParameter]) -> Res
     let mut problem = Problem {
         base: start.clone(),
         free,
-        targets,
+        nuisance,
+        objective,
         u: u0.clone(),
         residuals: None,
         runs: std::cell::Cell::new(0),
@@ -429,11 +508,19 @@ pub fn fit(params: &Params, targets: &TargetFile, free: &[FreeParameter]) -> Res
             .take()
             .unwrap_or_else(|| HilError::Invalid("the model run failed during the fit".into()))
     };
-    // Refuse what the targets cannot determine, before spending runs on it.
-    let j0 = problem
-        .jacobian_values(&start, 0.02, false)
-        .ok_or_else(|| fail(&problem))?;
-    check_posed(&params.name, free, &j0)?;
+    // Refuse what the residuals cannot determine, before spending runs on it.
+    if let Some(what) = what {
+        let extra0: Vec<Scalar> = nuisance.iter().map(|n| n.start).collect();
+        let j0 = problem
+            .jacobian_values(&start, &extra0, 0.02, false)
+            .ok_or_else(|| fail(&problem))?;
+        check_posed(
+            &params.name,
+            free,
+            &j0.columns(0, free.len()).into_owned(),
+            what,
+        )?;
+    }
     problem.set_params(&u0);
     let (problem, report) = LevenbergMarquardt::new()
         .with_patience(60)
@@ -444,18 +531,19 @@ pub fn fit(params: &Params, targets: &TargetFile, free: &[FreeParameter]) -> Res
         return Err(fail(&problem));
     }
     let solution = problem.params_at(&problem.u);
+    let extra = problem.nuisance_at(&problem.u);
     let j = problem
-        .jacobian_values(&solution, 1e-3, true)
+        .jacobian_values(&solution, &extra, 1e-3, true)
         .ok_or_else(|| fail(&problem))?;
     let r = problem.residuals.clone().unwrap_or_default();
-    let dof = r.len().saturating_sub(free.len());
+    let dof = r.len().saturating_sub(free.len() + nuisance.len());
     let s2 = if dof > 0 {
         r.norm_squared() / dof as Scalar
     } else {
         1.0
     };
     let covariance = (j.transpose() * &j).try_inverse().map(|c| c * s2);
-    let values = free
+    let values: Vec<FittedValue> = free
         .iter()
         .enumerate()
         .map(|(i, f)| {
@@ -474,8 +562,7 @@ pub fn fit(params: &Params, targets: &TargetFile, free: &[FreeParameter]) -> Res
             }
         })
         .collect();
-    // A value the figures leave uncertain over more than its whole range was not determined.
-    let values: Vec<FittedValue> = values;
+    // A value the residuals leave uncertain over more than its whole range was not determined.
     if let Some(v) = values
         .iter()
         .find(|v| v.sigma.is_none_or(|s| s > v.hi - v.lo))
@@ -492,21 +579,24 @@ pub fn fit(params: &Params, targets: &TargetFile, free: &[FreeParameter]) -> Res
             },
         });
     }
-    let figures = evaluate(&solution, targets)?;
-    Ok(FitOutcome {
-        configuration: params.name.clone(),
+    Ok(Solved {
         values,
-        figures,
         runs: problem.runs.get(),
         termination: format!("{:?}", report.termination),
         params: solution,
+        nuisance: extra,
     })
 }
 
 /// Refuse parameters the targets do not determine: a Jacobian column (scaled to the
 /// parameter's range) that moves no figure, or one the others reproduce (a near-zero singular
 /// value; the parameter with the largest share of its direction is named).
-fn check_posed(configuration: &str, free: &[FreeParameter], j: &DMatrix<Scalar>) -> Result<()> {
+fn check_posed(
+    configuration: &str,
+    free: &[FreeParameter],
+    j: &DMatrix<Scalar>,
+    what: &str,
+) -> Result<()> {
     let mut scaled = j.clone();
     for (c, f) in free.iter().enumerate() {
         let span = f.hi - f.lo;
@@ -520,7 +610,7 @@ fn check_posed(configuration: &str, free: &[FreeParameter], j: &DMatrix<Scalar>)
                 configuration: configuration.to_owned(),
                 parameter: f.name.clone(),
                 why: format!(
-                    "across {}..{} it moves no fitted figure by more than {:.2} % of its tolerance",
+                    "across {}..{} it moves no {what} by more than {:.2} % of its tolerance",
                     f.lo,
                     f.hi,
                     100.0 * largest

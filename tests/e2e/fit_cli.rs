@@ -1,0 +1,83 @@
+//! `rig fit --recording` from the command line: a mock-rig HIL recording whose mock robot has
+//! its own parameter file, fitted back, the fitted file written with `fitted:` lines.
+
+use crate::hil_cli::file_of;
+use crate::util::{repo, rig, run};
+
+#[test]
+fn fit_recording_writes_a_parameter_file_that_says_what_it_was_fitted_to() {
+    let dir = tempfile::tempdir().unwrap();
+    // The short square (0.4 m sides) keeps the fit's model runs quick.
+    let base = rig_hil::Params::builtin_toml("diff4")
+        .unwrap()
+        .replace("side_m = 1.0 ", "side_m = 0.4 ");
+    let model = dir.path().join("diff4-short.toml");
+    std::fs::write(&model, &base).unwrap();
+    let truth = dir.path().join("truth.toml");
+    std::fs::write(
+        &truth,
+        base.replace("coulomb_friction_nm = 0.09 ", "coulomb_friction_nm = 0.11 ")
+            .replace(
+                "lateral_friction_coefficient = 1.5 ",
+                "lateral_friction_coefficient = 1.2 ",
+            ),
+    )
+    .unwrap();
+    let out = run(rig()
+        .args(["hil", "run", "--virtual-time", "--no-analyze", "--config"])
+        .arg(repo("configs/mock-diff4.toml"))
+        .arg("--model")
+        .arg(&model)
+        .arg("--robot-params")
+        .arg(&truth)
+        .arg("--out")
+        .arg(dir.path()));
+    let recording = file_of(&String::from_utf8_lossy(&out.stdout));
+    let fitted = dir.path().join("fitted.toml");
+    let out = run(rig()
+        .args(["fit", "--recording"])
+        .arg(&recording)
+        .arg("--config")
+        .arg(&model)
+        .args([
+            "--free",
+            "motor.coulomb_friction_nm,ground.lateral_friction_coefficient",
+        ])
+        .arg("--out")
+        .arg(&fitted));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("diff4: fitted to "), "{stdout}");
+    assert!(stdout.contains("RMS fitted (A)"), "{stdout}");
+    assert!(
+        stdout.contains(&format!("wrote {}", fitted.display())),
+        "{stdout}"
+    );
+    let text = std::fs::read_to_string(&fitted).unwrap();
+    let today = {
+        // The date the note carries: the same civil date as the library computes.
+        rig_hil::fit::today_utc()
+    };
+    for key in ["coulomb_friction_nm", "lateral_friction_coefficient"] {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("{key} = ")))
+            .unwrap();
+        let note = format!("# fitted: {} (", recording.display());
+        assert!(line.contains(&note), "{line}");
+        assert!(line.contains(&format!("), {today}; ± ")), "{line}");
+    }
+    // The file reads back, with values near the mock robot's.
+    let back = rig_hil::Params::from_file(&fitted).unwrap();
+    assert!((back.motor.coulomb_friction_nm - 0.11).abs() < 0.011);
+    assert!((back.ground.lateral_friction_coefficient - 1.2).abs() < 0.12);
+    // A path parameter is refused: the recording fixes the commands.
+    let out = rig()
+        .args(["fit", "--recording"])
+        .arg(&recording)
+        .args(["--free", "trajectory.acceleration_m_s2"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("which the recording fixes"), "{stderr}");
+}
