@@ -29,14 +29,32 @@ pub struct Body {
     com_body_m: Vector2<Scalar>,
     /// Maps a generalised force (body wrench) to the twist's rate of change.
     acceleration_map: Matrix3<Scalar>,
-    wheel_load_n: Scalar,
     caster_load_n: Scalar,
-    rolling_coefficient: Scalar,
     caster_coefficient: Scalar,
-    lateral_coefficient: Scalar,
-    roller_coefficient: Scalar,
     slip_speed_m_s: Scalar,
-    radius_m: Scalar,
+    /// `C_rr · N · r`: the rolling torque at full slip, N·m.
+    rolling_torque_full_nm: Scalar,
+    /// `r / v_s`: wheel speed (rad/s) to the rolling friction's tanh argument.
+    rolling_scale_s: Scalar,
+    /// `1 / v_s`, s/m.
+    inverse_slip_s_m: Scalar,
+    /// Per wheel with ground friction, what the step needs of it, worked out once.
+    contacts: Vec<Contact>,
+}
+
+/// One wheel's ground contact, its constants precomputed (a wheel without friction has none).
+#[derive(Debug, Clone)]
+struct Contact {
+    /// Index of the wheel.
+    wheel: usize,
+    /// Contact point, body frame, m.
+    position_m: Vector2<Scalar>,
+    /// Free (sliding or rolling) direction.
+    free: Vector2<Scalar>,
+    /// `μ · N` (scrub) or `c_roller · N` (rollers), N.
+    full_n: Scalar,
+    /// `r · (d·f)`: the wheel speed's share of the slip, m/rad (0 for conventional wheels).
+    drive_share_m: Scalar,
 }
 
 impl Body {
@@ -103,18 +121,40 @@ impl Body {
         };
         let g = &params.ground;
         let weight_n = mass_kg * g.gravity_m_s2;
+        let wheel_load_n = params.wheel_normal_load_n();
+        let radius_m = params.wheel.radius_m;
+        let contacts = kinematics
+            .wheels()
+            .iter()
+            .enumerate()
+            .filter_map(|(i, wheel)| {
+                let (coefficient, drive_share) = match wheel.kind {
+                    WheelKind::Conventional => (g.lateral_friction_coefficient, 0.0),
+                    WheelKind::Omni | WheelKind::Mecanum => (
+                        g.roller_friction_coefficient,
+                        wheel.drive_body.dot(&wheel.free_body),
+                    ),
+                };
+                (coefficient != 0.0).then_some(Contact {
+                    wheel: i,
+                    position_m: wheel.position_body_m,
+                    free: wheel.free_body,
+                    full_n: coefficient * wheel_load_n,
+                    drive_share_m: radius_m * drive_share,
+                })
+            })
+            .collect();
         Ok(Self {
             mass_kg,
             com_body_m,
             acceleration_map,
-            wheel_load_n: params.wheel_normal_load_n(),
             caster_load_n: weight_n * b.caster_load_fraction,
-            rolling_coefficient: g.rolling_resistance_coefficient,
             caster_coefficient: g.caster_rolling_resistance_coefficient,
-            lateral_coefficient: g.lateral_friction_coefficient,
-            roller_coefficient: g.roller_friction_coefficient,
             slip_speed_m_s: g.slip_speed_m_s,
-            radius_m: params.wheel.radius_m,
+            rolling_torque_full_nm: g.rolling_resistance_coefficient * wheel_load_n * radius_m,
+            rolling_scale_s: radius_m / g.slip_speed_m_s,
+            inverse_slip_s_m: 1.0 / g.slip_speed_m_s,
+            contacts,
         })
     }
 
@@ -131,11 +171,7 @@ impl Body {
     /// Rolling-resistance torque on a wheel turning at `speed_rad_s`, N·m (opposes the speed).
     #[inline]
     pub fn rolling_torque_nm(&self, speed_rad_s: Scalar) -> Scalar {
-        let speed_m_s = speed_rad_s * self.radius_m;
-        self.rolling_coefficient
-            * self.wheel_load_n
-            * self.radius_m
-            * tanh(speed_m_s / self.slip_speed_m_s)
+        self.rolling_torque_full_nm * tanh(speed_rad_s * self.rolling_scale_s)
     }
 
     /// Ground loads for body twist `u` and wheel speeds `ω`: returns the wrench on the body at
@@ -166,30 +202,25 @@ impl Body {
         wheel_torques_nm: &mut [Scalar],
     ) -> Twist {
         let mut wrench = Twist::zeros();
-        for ((wheel, &speed), torque_nm) in kinematics
-            .wheels()
-            .iter()
-            .zip(wheel_speeds_rad_s)
-            .zip(wheel_torques_nm.iter_mut())
-        {
-            let v = wheel.contact_velocity_m_s(twist_body);
-            let (coefficient, drive_share) = match wheel.kind {
-                WheelKind::Conventional => (self.lateral_coefficient, 0.0),
-                WheelKind::Omni | WheelKind::Mecanum => (
-                    self.roller_coefficient,
-                    wheel.drive_body.dot(&wheel.free_body),
-                ),
-            };
-            *torque_nm = 0.0;
-            if coefficient == 0.0 {
+        for t in wheel_torques_nm.iter_mut().take(kinematics.wheel_count()) {
+            *t = 0.0;
+        }
+        let (vx, vy, wz) = (twist_body.x, twist_body.y, twist_body.z);
+        for c in &self.contacts {
+            let (Some(&speed), Some(torque_nm)) = (
+                wheel_speeds_rad_s.get(c.wheel),
+                wheel_torques_nm.get_mut(c.wheel),
+            ) else {
                 continue;
-            }
-            let slip_m_s = v.dot(&wheel.free_body) - self.radius_m * speed * drive_share;
-            let friction_n = coefficient * self.wheel_load_n * tanh(slip_m_s / self.slip_speed_m_s);
-            let force = -wheel.free_body * friction_n;
-            let p = wheel.position_body_m;
-            wrench += Twist::new(force.x, force.y, p.x * force.y - p.y * force.x);
-            *torque_nm = friction_n * self.radius_m * drive_share;
+            };
+            let p = c.position_m;
+            // Contact-point velocity along the free direction, less the wheel's own share.
+            let along_m_s = (vx - wz * p.y) * c.free.x + (vy + wz * p.x) * c.free.y;
+            let slip_m_s = along_m_s - speed * c.drive_share_m;
+            let friction_n = c.full_n * tanh(slip_m_s * self.inverse_slip_s_m);
+            let (fx, fy) = (-c.free.x * friction_n, -c.free.y * friction_n);
+            wrench += Twist::new(fx, fy, p.x * fy - p.y * fx);
+            *torque_nm = friction_n * c.drive_share_m;
         }
         if self.caster_load_n > 0.0 {
             let v = Vector2::new(twist_body.x, twist_body.y);

@@ -27,6 +27,14 @@ pub struct Motor {
     /// exp(−R·dt/L) for the current step.
     decay: Scalar,
     step_s: Scalar,
+    /// `kₑ·N`, V·s/rad at the output shaft.
+    back_emf_out: Scalar,
+    /// `kₜ·N`, N·m/A at the output shaft (before the gearbox's efficiency).
+    torque_out: Scalar,
+    /// `1 / R`, S.
+    conductance: Scalar,
+    /// `1 / ω_s`, s/rad.
+    inverse_friction_speed: Scalar,
 }
 
 /// What one motor did over a step, at its end.
@@ -53,20 +61,24 @@ impl Motor {
             error_integral_rad: 0.0,
             decay: (-params.resistance_ohm * step_s / params.inductance_h).exp(),
             step_s,
+            back_emf_out: params.back_emf_constant_v_s_per_rad * params.gear_ratio,
+            torque_out: params.torque_constant_nm_per_a * params.gear_ratio,
+            conductance: 1.0 / params.resistance_ohm,
+            inverse_friction_speed: 1.0 / params.friction_speed_rad_s,
         }
     }
 
     /// Back-EMF constant referred to the output shaft, V·s/rad.
     #[inline]
     pub fn output_back_emf_v_s_per_rad(&self) -> Scalar {
-        self.params.back_emf_constant_v_s_per_rad * self.params.gear_ratio
+        self.back_emf_out
     }
 
     /// Gearbox friction at output speed `speed_rad_s`, N·m (positive opposes positive speed).
     #[inline]
     pub fn friction_nm(&self, speed_rad_s: Scalar) -> Scalar {
         let m = &self.params;
-        m.coulomb_friction_nm * tanh(speed_rad_s / m.friction_speed_rad_s)
+        m.coulomb_friction_nm * tanh(speed_rad_s * self.inverse_friction_speed)
             + m.viscous_friction_nm_s_per_rad * speed_rad_s
     }
 
@@ -120,8 +132,7 @@ impl Motor {
     #[inline]
     pub fn step_voltage(&mut self, voltage: Scalar, speed_rad_s: Scalar) -> MotorOutput {
         let m = &self.params;
-        let steady_a =
-            (voltage - self.output_back_emf_v_s_per_rad() * speed_rad_s) / m.resistance_ohm;
+        let steady_a = (voltage - self.back_emf_out * speed_rad_s) * self.conductance;
         self.current_a = steady_a + (self.current_a - steady_a) * self.decay;
         // The module draws the winding current while the drive feeds the motor and returns it
         // while the motor brakes (V·i < 0); the electronics draw their idle current always.
@@ -156,7 +167,7 @@ impl Motor {
     #[inline]
     fn output_torque_nm(&self, speed_rad_s: Scalar) -> Scalar {
         let m = &self.params;
-        let electromagnetic = m.torque_constant_nm_per_a * m.gear_ratio * self.current_a;
+        let electromagnetic = self.torque_out * self.current_a;
         let through_gear = if self.current_a * speed_rad_s >= 0.0 {
             electromagnetic * m.gear_efficiency
         } else {

@@ -36,6 +36,9 @@ pub struct Robot {
     time_s: Scalar,
     twist_body: Twist,
     pose_world: Twist,
+    /// `(sin, cos)` of the heading, turned with each step rather than recomputed from the yaw
+    /// (a `sin_cos` per step was a twentieth of it).
+    heading_sin_cos: (Scalar, Scalar),
     /// Twist and pose at the start of the last step (what the step's outputs belong to).
     sampled_twist: Twist,
     sampled_pose: Twist,
@@ -63,6 +66,7 @@ impl Robot {
             time_s: 0.0,
             twist_body: Twist::zeros(),
             pose_world: Twist::zeros(),
+            heading_sin_cos: (0.0, 1.0),
             sampled_twist: Twist::zeros(),
             sampled_pose: Twist::zeros(),
             speeds: vec![0.0; n],
@@ -151,12 +155,13 @@ impl Robot {
         force -= self.body.bias_wrench(&self.twist_body);
         self.twist_body += self.body.acceleration(&force) * self.step_s;
         // Semi-implicit Euler: the pose moves with the updated twist.
-        let (s, c) = self.pose_world.z.sin_cos();
+        let (s, c) = self.heading_sin_cos;
         self.pose_world += Twist::new(
             c * self.twist_body.x - s * self.twist_body.y,
             s * self.twist_body.x + c * self.twist_body.y,
             self.twist_body.z,
         ) * self.step_s;
+        self.heading_sin_cos = turned(self.heading_sin_cos, self.twist_body.z * self.step_s);
         if !self.twist_body.iter().all(|v| v.is_finite()) {
             return Err(HilError::Diverged {
                 configuration: self.name.clone(),
@@ -166,5 +171,52 @@ impl Robot {
         }
         self.time_s += self.step_s;
         Ok(())
+    }
+}
+
+/// `(sin, cos)` of a heading turned by `d` rad: the sum formulas with `d`'s own sine and cosine,
+/// by their series for the small turns of one step (the terms left out are below 10⁻¹⁷ of
+/// them for |d| < 0.01), else from `sin_cos`. The pair is scaled back to unit length, so that
+/// rounding does not grow it over millions of steps.
+#[inline]
+fn turned((s, c): (Scalar, Scalar), d: Scalar) -> (Scalar, Scalar) {
+    let (sd, cd) = if d.abs() < 0.01 {
+        let d2 = d * d;
+        (
+            d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0))),
+            1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0)),
+        )
+    } else {
+        d.sin_cos()
+    };
+    let (s1, c1) = (s * cd + c * sd, c * cd - s * sd);
+    // One Newton step towards unit length: 1/|v| ≈ (3 − |v|²)/2 near 1.
+    let k = 0.5 * (3.0 - (s1 * s1 + c1 * c1));
+    (s1 * k, c1 * k)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_heading_turned_step_by_step_is_the_sine_and_cosine_of_the_sum() {
+        let mut h = (0.0, 1.0);
+        let mut yaw: Scalar = 0.0;
+        // 100 000 steps of 1 ms at 1.3 rad/s, then some large turns.
+        for _ in 0..100_000 {
+            h = turned(h, 1.3e-3);
+            yaw += 1.3e-3;
+        }
+        for d in [0.5, -2.0, 0.02] {
+            h = turned(h, d);
+            yaw += d;
+        }
+        let (s, c) = yaw.sin_cos();
+        assert!(
+            (h.0 - s).abs() < 1e-10 && (h.1 - c).abs() < 1e-10,
+            "{h:?} vs {s} {c}"
+        );
+        assert!((h.0 * h.0 + h.1 * h.1 - 1.0).abs() < 1e-15);
     }
 }
