@@ -9,17 +9,22 @@
 //!   estimate (offset and drift, as [`crate::recording`] does for the analysis), then aligned to
 //!   the model's currents by the analysis's lag ([`crate::analysis::align`]: FFT
 //!   cross-correlation of all wheels, one lag for the robot), found with the starting
-//!   parameters. The fit then refines that lag together with the parameters (one more unknown,
-//!   unbounded): a correlation peak found with a wrong model is biased, e.g. a heavier robot's
-//!   slower response reads as more lag, and a lag held there would be paid for by the inertia
-//!   (a reflected inertia 40 % low in a test where this was tried).
-//! - The cost is every aligned sample of every wheel: `(model − measured) / RESIDUAL_UNIT_A`.
-//!   Why samples, not per-segment figures: the transients carry the inertias and the
-//!   accelerations' torque, the plateaus the frictions, the rests the idle current; segment
-//!   means throw the first away and depend on where a segment is cut. Noise, lost frames
-//!   (bridged linearly by the resampling) and unmodelled spikes average out over thousands of
-//!   samples. The σ of each value assumes independent residuals; the residuals of a real run are
-//!   correlated over a few ticks, so σ is a lower bound.
+//!   parameters. A correlation peak found with a wrong model is biased (a heavier robot's
+//!   slower response reads as more lag), and a lag held there is paid for by the inertia, so
+//!   the lag is refined with the parameters: a golden-section search over ±[`LAG_SPAN_S`] of
+//!   the analysis's lag, the parameters fitted by Levenberg–Marquardt at each lag (for a fixed
+//!   lag the residuals are smooth in them), then one joint fit with the lag among the unknowns
+//!   for the σ. A joint fit from the start stalls: in the lag the residuals have kinks (the
+//!   model is linear between its 1 ms steps and a current jumps within one at a reversal).
+//! - The cost is every measured sample of every wheel, as taken, against the model read at the
+//!   sample's time − lag: `(model − measured) / RESIDUAL_UNIT_A`. Why samples, not per-segment
+//!   figures: the transients carry the inertias and the accelerations' torque, the plateaus
+//!   the frictions, the rests the idle current; segment means throw the first away and depend
+//!   on where a segment is cut. Why the model is interpolated and not the samples: resampling
+//!   the 5 ms samples smears every jump of the current, and a fit pays for the smear with
+//!   smaller transients. Noise, lost frames (simply absent) and unmodelled spikes average out
+//!   over thousands of samples. The σ of each value assumes independent residuals; the
+//!   residuals of a real run are correlated over a few ticks, so σ is a lower bound.
 //!
 //! The recording's wheels in number order are the model's wheels in order (M1, M2, …), as
 //! `rig hil run` pairs them.
