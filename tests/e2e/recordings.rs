@@ -66,6 +66,8 @@ fn the_example_hil_recording_still_analyses_as_its_report_says() {
         .events
         .iter()
         .any(|e| e.kind == "stop" && e.text == "path finished"));
+    // The model's pose and twist, one of each per tick.
+    assert_eq!(rec.body().len(), 5143);
     let input = rig_hil::recording::run_input(&file).unwrap();
     let run = rig_hil::analysis::analyze(&input, &Default::default()).unwrap();
     let report =
