@@ -329,8 +329,9 @@ impl Window {
 struct Noise {
     window: Window,
     rng: StdRng,
-    /// Bytes the wire could have carried since the noise started, minus those written.
+    /// Bytes handed to the port since the noise started (what the wire has carried).
     written: u64,
+    /// The last byte written, so the noise can end on one other than `0x00`.
     last: u8,
     started: bool,
     ended: bool,
