@@ -44,6 +44,16 @@ fn chain(ids: &[u8], options: ChainOptions, clock: &Clock) -> (MockChain, Source
     (mock, sources)
 }
 
+/// For tests in which every servo answers: a response slack no stall of a loaded machine
+/// reaches (the mock chain answers from a thread of its own, on the machine's time, while the
+/// test's clock is virtual), so a late thread is not taken for a silent servo.
+fn answering() -> ChainOptions {
+    ChainOptions {
+        response_slack: Duration::from_millis(500),
+        ..ChainOptions::default()
+    }
+}
+
 fn tick(index: u64) -> Tick {
     Tick {
         index,
@@ -78,7 +88,7 @@ fn value(samples: &[Sample], wheel: u8, q: Quantity) -> Option<f64> {
 #[test]
 fn four_servos_share_one_sync_write_and_one_sync_read_a_tick() {
     let clock = Clock::virtual_clock();
-    let (mock, mut sources) = chain(&[1, 2, 3, 4], ChainOptions::default(), &clock);
+    let (mock, mut sources) = chain(&[1, 2, 3, 4], answering(), &clock);
     let speeds = [1.0, -1.0, 2.0, -2.0];
     let before = mock.instructions();
     let ticks = 40u64;
@@ -192,7 +202,7 @@ fn fast_sync_read_falls_back_to_sync_read_when_a_servo_is_missing() {
 #[test]
 fn stop_turns_each_servo_off() {
     let clock = Clock::virtual_clock();
-    let (mock, mut sources) = chain(&[1, 2], ChainOptions::default(), &clock);
+    let (mock, mut sources) = chain(&[1, 2], answering(), &clock);
     run_tick(&mut sources, 0, &[2.0, 2.0]);
     for s in &mut sources {
         s.stop().unwrap();
@@ -279,7 +289,7 @@ fn set_up_refuses_a_servo_whose_answers_stay_damaged() {
 #[test]
 fn a_servo_in_hardware_error_is_still_read_its_alerts_counted_and_its_torque_is_off() {
     let clock = Clock::virtual_clock();
-    let (mock, mut sources) = chain(&[1, 2], ChainOptions::default(), &clock);
+    let (mock, mut sources) = chain(&[1, 2], answering(), &clock);
     let speeds = [2.0, 2.0];
     for k in 0..20 {
         assert_eq!(run_tick(&mut sources, k, &speeds).1, [true; 2]);
