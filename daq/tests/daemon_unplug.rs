@@ -382,9 +382,10 @@ fn drift_is_found_within_20_ppm_in_10_s_of_pty_modules_that_answer_fast_or_slow(
         );
     }
     let fast = estimate("m1");
-    // The round trips are the wire's (well under a tick), the slow module's longer by its delay.
+    // The round trips are the wire's (under a tick: the idle machine gives about 1 ms, a loaded
+    // one 3–4 ms), the slow module's longer by its delay.
     let slow = estimate("m2");
-    assert!(fast.rtt_min_us < 3000, "{fast:?}");
+    assert!(fast.rtt_min_us < 5000, "{fast:?}");
     assert!(
         slow.rtt_min_us >= fast.rtt_min_us + 2500,
         "{slow:?} against {fast:?}"
