@@ -17,6 +17,18 @@ pub(crate) fn file_of(stdout: &str) -> std::path::PathBuf {
     line.rsplit("; file ").next().unwrap().trim().into()
 }
 
+/// `rig hil run` of the mock diff2 rig's model replay in virtual time, no analysis, into `dir`:
+/// its output and the recording's path.
+fn diff2_replay(dir: &std::path::Path) -> (std::process::Output, std::path::PathBuf) {
+    let out = run(rig()
+        .args(["hil", "run", "--virtual-time", "--no-analyze", "--config"])
+        .arg(repo("configs/mock-diff2.toml"))
+        .arg("--out")
+        .arg(dir));
+    let file = file_of(&String::from_utf8_lossy(&out.stdout));
+    (out, file)
+}
+
 #[test]
 fn hil_run_replays_the_model_records_and_analyses() {
     let dir = tempfile::tempdir().unwrap();
@@ -233,14 +245,9 @@ fn hil_run_with_a_path_that_is_not_there_says_what_a_path_is() {
 fn hil_run_prints_a_line_per_move_when_not_on_a_terminal() {
     let dir = tempfile::tempdir().unwrap();
     // stderr is a pipe here, not a terminal: no bar, one line per move.
-    let out = run(rig()
-        .args(["hil", "run", "--virtual-time", "--no-analyze", "--config"])
-        .arg(repo("configs/mock-diff2.toml"))
-        .arg("--out")
-        .arg(dir.path()));
-    let stdout = String::from_utf8_lossy(&out.stdout);
+    let (out, file) = diff2_replay(dir.path());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    let rec = reader::read(file_of(&stdout)).unwrap();
+    let rec = reader::read(file).unwrap();
     let meta = &rec.metadata["rig"];
     // The moves as the file states them: `KIND FIRST_TICK TICKS`.
     let moves: Vec<(String, u64)> = (1..)
@@ -288,12 +295,7 @@ fn figures(v: &serde_json::Value) -> Vec<(String, f64)> {
 #[test]
 fn an_mcap_recording_and_the_same_data_as_csv_give_the_same_figures() {
     let dir = tempfile::tempdir().unwrap();
-    let out = run(rig()
-        .args(["hil", "run", "--virtual-time", "--no-analyze", "--config"])
-        .arg(repo("configs/mock-diff2.toml"))
-        .arg("--out")
-        .arg(dir.path()));
-    let file = file_of(&String::from_utf8_lossy(&out.stdout));
+    let (_, file) = diff2_replay(dir.path());
     let analyze = |args: &[&std::ffi::OsStr], out: &str| -> serde_json::Value {
         let o = run(rig()
             .arg("analyze")
@@ -354,13 +356,7 @@ fn an_mcap_recording_and_the_same_data_as_csv_give_the_same_figures() {
 #[test]
 fn a_model_replay_records_the_models_pose_and_twist_every_tick() {
     let dir = tempfile::tempdir().unwrap();
-    let out = run(rig()
-        .args(["hil", "run", "--virtual-time", "--no-analyze", "--config"])
-        .arg(repo("configs/mock-diff2.toml"))
-        .arg("--out")
-        .arg(dir.path()));
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let file = file_of(&stdout);
+    let (_, file) = diff2_replay(dir.path());
     let rec = reader::read(&file).unwrap();
     let commands = rec.samples_of(Topic::new(1, Quantity::Command)).count();
     let body = rec.body();
