@@ -251,6 +251,12 @@ pub fn run_with(args: &Args, out: &mut dyn Write) -> anyhow::Result<ExitCode> {
     if !(args.tick_ms.is_finite() && args.tick_ms > 0.0) {
         anyhow::bail!("--tick-ms must be a positive number, not {}", args.tick_ms);
     }
+    // The flags become a rig.toml: refused here in their own words, not at a line of it.
+    for (flag, v) in [("--vcc", args.vcc), ("--shunt-ohms", args.shunt_ohms)] {
+        if !(v.is_finite() && v > 0.0) {
+            anyhow::bail!("{flag} must be a positive number, not {v}");
+        }
+    }
     if !matches!(args.i2c_khz, 100 | 400) {
         anyhow::bail!(
             "--i2c-khz {}: the plan check knows 100 and 400 kHz",
@@ -585,6 +591,21 @@ mod tests {
         }
         // The file names the chips: the flags that describe chips conflict with it.
         assert!(parse(&["--config", config, "--channels", "a0"]).is_err());
+    }
+
+    #[test]
+    fn bad_numbers_are_refused_by_their_flag() {
+        for (argv, text) in [
+            ("--vcc=nan", "--vcc must be a positive number, not NaN"),
+            (
+                "--shunt-ohms=-1",
+                "--shunt-ohms must be a positive number, not -1",
+            ),
+        ] {
+            let a = parse(&[argv]).unwrap();
+            let err = format!("{:#}", run_with(&a, &mut Vec::new()).unwrap_err());
+            assert_eq!(err, text);
+        }
     }
 
     #[test]
