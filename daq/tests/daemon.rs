@@ -55,6 +55,9 @@ struct Counting {
     silent_from: Option<u64>,
     /// At this tick its link fails when it is commanded (an unplugged module).
     unplugged_at: Option<u64>,
+    /// At this tick the device reports a fault (a module's over-current FAULT).
+    fault_at: Option<u64>,
+    last_polled: Option<u64>,
     stop_at: Option<(u64, StopFlag)>,
     commands: Vec<(u64, WheelCommand)>,
     stopped: bool,
@@ -67,6 +70,8 @@ impl Counting {
             fail_every: None,
             silent_from: None,
             unplugged_at: None,
+            fault_at: None,
+            last_polled: None,
             stop_at: None,
             commands: Vec::new(),
             stopped: false,
@@ -89,6 +94,7 @@ impl Source for Counting {
         Ok(())
     }
     fn poll(&mut self, tick: &Tick, out: &mut Vec<Sample>) -> Result<(), SourceError> {
+        self.last_polled = Some(tick.index);
         if let Some((at, flag)) = &self.stop_at {
             if tick.index == *at {
                 flag.raise();
@@ -121,6 +127,12 @@ impl Source for Counting {
     fn stop(&mut self) -> Result<(), SourceError> {
         self.stopped = true;
         Ok(())
+    }
+    fn take_fault(&mut self) -> Option<String> {
+        (self.last_polled.is_some() && self.last_polled == self.fault_at).then(|| {
+            self.fault_at = None;
+            "FAULT OVERCURRENT (detail 3)".to_string()
+        })
     }
 }
 
@@ -676,6 +688,65 @@ fn a_sensor_that_stops_answering_stops_every_motor_when_faults_stop_the_run() {
         (summary.stop.clone(), summary.ticks),
         (daemon::StopCause::Duration, 200)
     );
+}
+
+#[test]
+fn a_device_fault_stops_a_stop_on_fault_run_in_its_tick_and_is_an_event_otherwise() {
+    let run = |stop_on_fault: bool| {
+        let dir = tempfile::tempdir().unwrap();
+        let clock = Clock::virtual_clock();
+        let mut faulty = Counting::new(2);
+        faulty.fault_at = Some(60);
+        let mut options = options(dir.path(), 1000);
+        options.stop_on_fault = stop_on_fault;
+        let summary = daemon::record(
+            &config(),
+            rig(&clock, vec![Counting::new(1), faulty]),
+            options,
+        )
+        .unwrap();
+        let rec = reader::read(&summary.files[0]).unwrap();
+        assert_eq!(rec.end, End::Finished);
+        let faults: Vec<_> = rec
+            .events
+            .iter()
+            .filter(|e| e.kind == "device_fault")
+            .map(|e| (e.tick, e.text.clone()))
+            .collect();
+        (summary, rec, faults, dir)
+    };
+    // stop_on_fault (HIL runs): the run stops in the fault's tick, every motor with it.
+    let (summary, rec, faults, _dir) = run(true);
+    assert_eq!(
+        summary.stop,
+        daemon::StopCause::DeviceFault {
+            device: "counting".into(),
+            detail: "FAULT OVERCURRENT (detail 3)".into()
+        }
+    );
+    assert!(summary.stop.is_fault());
+    assert_eq!(summary.ticks, 61);
+    assert_eq!(
+        faults,
+        [(
+            60,
+            "counting: FAULT OVERCURRENT (detail 3) (tick 60)".to_string()
+        )]
+    );
+    let stop = rec.events.iter().find(|e| e.kind == "stop").unwrap();
+    assert_eq!(stop.tick, 60);
+    assert_eq!(
+        stop.text,
+        "counting reported a fault: FAULT OVERCURRENT (detail 3)"
+    );
+    // A recording notes it and goes on.
+    let (summary, _, faults, _dir) = run(false);
+    assert_eq!(
+        (summary.stop, summary.ticks),
+        (daemon::StopCause::Duration, 200)
+    );
+    assert_eq!(faults.len(), 1);
+    assert_eq!(faults[0].0, 60);
 }
 
 #[test]

@@ -458,3 +458,35 @@ fn a_late_tick_gives_each_module_sample_the_tick_due_at_or_after_its_arrival() {
         .collect();
     assert_eq!(applied, vec![(763, 762.0), (764, 763.0), (765, 764.0)]);
 }
+
+#[test]
+fn a_module_fault_that_stops_its_wheel_is_handed_to_the_tick_loop_once() {
+    let clock = Clock::virtual_clock();
+    let bus = CanBus::new();
+    let mut module = CanLink::new(bus.endpoint(), clock.clone());
+    let host = CanLink::new(bus.endpoint(), clock.clone());
+    module.send(7, &Message::Identity(identity())).unwrap();
+    let mut source = ModuleSource::open("m7", 7, host, clock.clone(), Vec::new()).unwrap();
+    let fault = |code, detail| Message::Fault { code, detail };
+    use rig_drivers::link::FaultCode;
+    // A dropped host frame (repaired by the next COMMAND) and a reserved code are counted, not
+    // handed on; an over-current and the watchdog are.
+    module.send(7, &fault(FaultCode::BadFrame, 1)).unwrap();
+    module.send(7, &fault(FaultCode::Overcurrent, 3)).unwrap();
+    module.send(7, &fault(FaultCode::Reserved(9), 0)).unwrap();
+    module.send(7, &fault(FaultCode::Watchdog, 104)).unwrap();
+    // Another module's fault is not this one's.
+    module.send(8, &fault(FaultCode::Motor, 2)).unwrap();
+    assert_eq!(source.take_fault(), None, "nothing before a poll reads it");
+    source.poll(&tick(1), &mut Vec::new()).unwrap();
+    assert_eq!(source.faults(), 4);
+    assert_eq!(
+        source.take_fault().as_deref(),
+        Some("FAULT OVERCURRENT (detail 3)")
+    );
+    assert_eq!(
+        source.take_fault().as_deref(),
+        Some("FAULT WATCHDOG: no COMMAND for 104 ms, the module stopped its motor")
+    );
+    assert_eq!(source.take_fault(), None);
+}

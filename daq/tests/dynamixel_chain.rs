@@ -299,16 +299,29 @@ fn a_servo_in_hardware_error_is_still_read_its_alerts_counted_and_its_torque_is_
     // packet it sends carries the alert bit, as the real servo does.
     assert!(mock.set_hardware_error(2, 0x20));
     let mut speed_2 = Vec::new();
+    let mut faults = Vec::new();
     for k in 20..60 {
         let (samples, ok) = run_tick(&mut sources, k, &speeds);
         // Its answers are good data: both servos read every tick.
         assert_eq!(ok, [true; 2], "tick {k}");
+        for (i, s) in sources.iter_mut().enumerate() {
+            if let Some(f) = s.take_fault() {
+                faults.push((i, k, f));
+            }
+        }
         speed_2.push(value(&samples, 2, Quantity::Speed).unwrap());
         clock.advance(PERIOD);
     }
     assert_eq!(
         (sources[0].hardware_alerts(), sources[1].hardware_alerts()),
         (0, 40)
+    );
+    // The error's start is one fault for the tick loop (which stops a HIL run on it), not 40.
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    assert_eq!((faults[0].0, faults[0].1), (1, 20));
+    assert!(
+        faults[0].2.starts_with("id 2: hardware error at tick 20"),
+        "{faults:?}"
     );
     // Torque off: its speed decays from 2 rad/s towards 0 while servo 1 keeps 2 rad/s.
     assert_eq!(

@@ -117,8 +117,10 @@ pub struct RecordOptions {
     pub session_extra: Vec<(String, String)>,
     /// More attachments for every file (a model's parameter file, a replayed CSV).
     pub attachments: Vec<SessionAttachment>,
-    /// Stop every motor at once when a drive module's link fails or a sensor that answered
-    /// stops answering (HIL runs), instead of counting the loss and going on (recordings).
+    /// Stop every motor at once when a drive module's link fails, a device reports a fault (a
+    /// module's `FAULT` other than `BAD_FRAME`, a servo's hardware error) or a sensor that
+    /// answered stops answering (HIL runs), instead of counting the loss and going on
+    /// (recordings; the faults are still events in the file).
     pub stop_on_fault: bool,
     /// How the tick thread waits for each deadline on the real clock (default: the adaptive
     /// spin; `rig record --spin` chooses).

@@ -90,6 +90,14 @@ pub enum StopCause {
         /// The limit, A.
         limit_a: f64,
     },
+    /// A device reported a fault that leaves its wheel not doing what it is told (a drive
+    /// module's `FAULT`, a servo's hardware error).
+    DeviceFault {
+        /// The source's name (module or servo).
+        device: String,
+        /// The fault, in words.
+        detail: String,
+    },
     /// A sensor that had been answering gave no current for this many ticks.
     SensorSilent {
         /// Wheel number.
@@ -107,6 +115,7 @@ impl StopCause {
             StopCause::WriterFailed
                 | StopCause::LinkLost { .. }
                 | StopCause::OverCurrent { .. }
+                | StopCause::DeviceFault { .. }
                 | StopCause::SensorSilent { .. }
         )
     }
@@ -131,6 +140,9 @@ impl fmt::Display for StopCause {
                 f,
                 "over-current on wheel {wheel}: {current_a:+.3} A beyond its max_current_a {limit_a} A"
             ),
+            StopCause::DeviceFault { device, detail } => {
+                write!(f, "{device} reported a fault: {detail}")
+            }
             StopCause::SensorSilent { wheel, ticks } => {
                 write!(f, "the current sensor of wheel {wheel} gave nothing for {ticks} ticks")
             }

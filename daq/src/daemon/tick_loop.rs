@@ -426,6 +426,7 @@ impl TickLoop {
             self.poll_sources(&tick, &mut samples);
         }
         self.track_links(&tick, woke);
+        self.take_faults(&tick);
         self.check_currents(&tick, &samples);
         self.add_energy(&samples);
         if commander.finished(&cx) {
@@ -502,6 +503,25 @@ impl TickLoop {
                     });
                     // The other sources' samples of this tick are not worth a stalled stop.
                     break;
+                }
+            }
+        }
+    }
+
+    /// Each fault a device reported is an event (`device_fault`); with `stop_on_fault` the first
+    /// stops the run, since that wheel no longer follows its commands.
+    fn take_faults(&mut self, tick: &Tick) {
+        for rs in &mut self.rig.sources {
+            while let Some(detail) = rs.source.take_fault() {
+                let device = rs.source.name().to_string();
+                tracing::warn!(tick = tick.index, "{device}: {detail}");
+                self.events.push((
+                    "device_fault".into(),
+                    format!("{device}: {detail} (tick {})", tick.index),
+                ));
+                if self.options.stop_on_fault {
+                    self.stop
+                        .get_or_insert(StopCause::DeviceFault { device, detail });
                 }
             }
         }

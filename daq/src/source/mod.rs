@@ -120,4 +120,12 @@ pub trait Source: Send {
     fn stop(&mut self) -> Result<(), SourceError> {
         Ok(())
     }
+
+    /// A fault the device reported since the last call, in words (a drive module's `FAULT
+    /// OVERCURRENT`, a servo's hardware error), if any: the tick loop records each as an event
+    /// and, with `stop_on_fault`, stops the run on it. Link failures are not faults here; they
+    /// come back from [`Source::poll`] and [`Source::command`].
+    fn take_fault(&mut self) -> Option<String> {
+        None
+    }
 }

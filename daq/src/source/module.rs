@@ -7,7 +7,7 @@ use rig_clock::Clock;
 use rig_drivers::acs712::Acs712;
 use rig_drivers::ads1115::{Channel, Pga};
 use rig_drivers::link::{
-    self, Command, Counters, Identity, Link, Message, Mode, SensorKind, SeqTracker,
+    self, Command, Counters, FaultCode, Identity, Link, Message, Mode, SensorKind, SeqTracker,
 };
 
 use super::{Source, SourceError};
@@ -29,6 +29,27 @@ pub const IDENTIFY_TRIES: u32 = 3;
 pub const SERIAL_IDENTIFY_WINDOW: Duration = Duration::from_secs(3);
 /// Most frames taken from the link in one poll, so a flood cannot hold the tick.
 const MAX_FRAMES_PER_POLL: usize = 64;
+
+/// Faults a module may have waiting for the tick loop ([`Source::take_fault`]).
+const MAX_PENDING_FAULTS: usize = 8;
+
+/// A module fault in words, for the ones that mean the wheel no longer does what it is told
+/// (its motor stopped or its current is unknown): `None` for `BAD_FRAME` (the module dropped one
+/// of the host's frames, which the next tick's `COMMAND` repairs) and the reserved codes.
+fn fault_words(code: FaultCode, detail: u16) -> Option<String> {
+    Some(match code {
+        FaultCode::Watchdog => {
+            format!("FAULT WATCHDOG: no COMMAND for {detail} ms, the module stopped its motor")
+        }
+        FaultCode::Adc => format!("FAULT ADC: its current sensor failed (I2C error {detail})"),
+        FaultCode::Overcurrent => format!("FAULT OVERCURRENT (detail {detail})"),
+        FaultCode::Motor => format!(
+            "FAULT MOTOR (detail {detail}): its motor driver reports a fault, or it refused a \
+             command mode"
+        ),
+        FaultCode::BadFrame | FaultCode::Reserved(_) => return None,
+    })
+}
 /// Ticks between two `TIME_SYNC`s (100 ms at 5 ms): ten round trips a second, so the fastest
 /// of them (the ones the estimate keeps) are many enough to fit a drift within a few ppm in
 /// 10 s on a link whose round trips vary by milliseconds. 11 bytes each way: 0.1 % of 115 200
@@ -86,6 +107,9 @@ pub struct ModuleSource<L> {
     seq_counters: Counters,
     read_failures: u64,
     faults: u64,
+    /// Faults that stop a `stop_on_fault` run, not yet taken by the tick loop (bounded: a
+    /// module repeating one fault every period adds nothing after the first few).
+    pending_faults: VecDeque<String>,
     time_high: u64,
     last_time_us: Option<u32>,
     /// The last module time seen unwrapped (a sample or a reply), to unwrap replies near it.
@@ -181,6 +205,7 @@ impl<L: Link + Send> ModuleSource<L> {
             seq_counters: Counters::default(),
             read_failures: 0,
             faults: 0,
+            pending_faults: VecDeque::new(),
             time_high: 0,
             last_time_us: None,
             last_module_us: None,
@@ -496,6 +521,11 @@ impl<L: Link + Send> Source for ModuleSource<L> {
                 Message::Fault { code, detail } => {
                     self.faults += 1;
                     tracing::warn!(module = %self.name, "FAULT {code:?} (detail {detail})");
+                    if let Some(words) = fault_words(code, detail) {
+                        if self.pending_faults.len() < MAX_PENDING_FAULTS {
+                            self.pending_faults.push_back(words);
+                        }
+                    }
                 }
                 _ => {}
             }
@@ -522,6 +552,10 @@ impl<L: Link + Send> Source for ModuleSource<L> {
 
     fn connected(&self) -> bool {
         self.link.connected()
+    }
+
+    fn take_fault(&mut self) -> Option<String> {
+        self.pending_faults.pop_front()
     }
 
     fn health(&self) -> Option<LinkHealth> {

@@ -104,6 +104,8 @@ pub(super) struct Slot {
     pub alerts: u64,
     /// Whether its last answer carried the alert bit.
     alerting: bool,
+    /// A hardware error that began and has not been taken by the tick loop yet.
+    pub new_fault: Option<String>,
 }
 
 /// What a transaction counted, for the benchmark and the tests.
@@ -168,6 +170,7 @@ impl<P: Port> Chain<P> {
                 timeouts: 0,
                 alerts: 0,
                 alerting: false,
+                new_fault: None,
             });
         }
         bus.set_timeout(options.response_slack);
@@ -288,6 +291,10 @@ impl<P: Port> Chain<P> {
             Err(Error::Alert { params, .. }) => {
                 slot.alerts += 1;
                 if !std::mem::replace(&mut slot.alerting, true) {
+                    slot.new_fault = Some(format!(
+                        "hardware error at tick {tick} (alert bit): its torque is off until it \
+                         is rebooted"
+                    ));
                     tracing::warn!(
                         "dynamixel {} (id {}) reports a hardware error at tick {tick} (alert bit): \
                          its torque is off until it is rebooted; see its Hardware Error Status(70)",

@@ -210,6 +210,13 @@ impl<P: Port + Send> Source for DynamixelSource<P> {
         2
     }
 
+    fn take_fault(&mut self) -> Option<String> {
+        let mut chain = self.lock();
+        let slot = &mut chain.slots[self.index];
+        let id = slot.servo.id;
+        slot.new_fault.take().map(|f| format!("id {id}: {f}"))
+    }
+
     fn stop(&mut self) -> Result<(), SourceError> {
         let r = self.lock().stop(self.index);
         r.map_err(|e| self.err(e))
