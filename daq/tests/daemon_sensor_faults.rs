@@ -153,10 +153,10 @@ fn an_ads1115_nacking_a_burst_of_transactions_loses_those_ticks_counted_and_reco
     assert_eq!(
         events[..2],
         [
-            ("link_lost", "module adc0: link down at tick 198"),
+            ("readings_lost", "sensor adc0: no readings from tick 198"),
             (
-                "link_back",
-                "module adc0: link down from tick 198 for 30 ticks (0.150 s)"
+                "readings_back",
+                "sensor adc0: no readings from tick 198 for 30 ticks (0.150 s)"
             )
         ],
         "{events:?}"
@@ -202,7 +202,7 @@ fn an_ina219_overflow_is_refused_not_recorded_as_a_current() {
     clock.advance(ms(5));
     out.clear();
     let err = source.poll(&tick(1), &mut out).unwrap_err();
-    assert!(matches!(err, SourceError::Bus { .. }), "{err}");
+    assert!(matches!(err, SourceError::Refused { .. }), "{err}");
     assert!(err.to_string().contains("overflow"), "{err}");
     assert!(out.is_empty(), "{out:?}");
     // The driver's own calibration back: readings again.
@@ -211,4 +211,94 @@ fn an_ina219_overflow_is_refused_not_recorded_as_a_current() {
     clock.advance(ms(5));
     source.poll(&tick(2), &mut out).unwrap();
     assert_eq!(out[0].raw, 15_000);
+}
+
+/// A current beyond the shunt's range saturates the INA219's shunt ADC (0.1 Ω: ±320 mV is
+/// 3.2 A); the chip's current register then holds a valid-looking 3.2 A. rig refuses it as
+/// saturated, and reads again once the current is back in range.
+#[test]
+fn a_saturated_ina219_shunt_is_refused_not_recorded_as_its_full_scale() {
+    use rig_daq::scheduler::Tick;
+    use rig_daq::source::{Source, SourceError};
+
+    let clock = Clock::virtual_clock();
+    let bus = MockBus::new();
+    // 3.0 A for 10 ms, then 4.5 A (beyond the range) for 10 ms, then 3.0 A again.
+    let current = Signal::steps(3.0, vec![(ms(10), 4.5), (ms(20), 3.0)]);
+    let chip = MockIna219::new(clock.clone())
+        .with_current(current, 0.1)
+        .with_bus_voltage(Signal::constant(12.0));
+    bus.attach(0x40, chip).unwrap();
+    let ina = Ina219::new(bus.clone(), 0x40, 0.1, 3.2).unwrap();
+    let mut source = Ina219Source::new("ina219-2", ina, 2, Calibration::IDENTITY, clock.clone());
+    let tick = |index: u64| Tick {
+        index,
+        deadline: ms(5 * (index + 1)),
+        lateness: Duration::ZERO,
+        missed_before: 0,
+    };
+    let mut got = Vec::new();
+    for k in 0..6 {
+        clock.advance(ms(5));
+        let mut out = Vec::new();
+        match source.poll(&tick(k), &mut out) {
+            Ok(()) => got.push(format!("{:.3}", out[0].value)),
+            Err(e) => {
+                assert!(matches!(e, SourceError::Refused { .. }), "{e}");
+                assert!(out.is_empty(), "{out:?}");
+                got.push(e.to_string());
+            }
+        }
+    }
+    // The conversions read at 20 and 25 ms are of 4.5 A: saturated.
+    let saturated = "ina219 ina219-2: reading refused: INA219 at 0x40: shunt voltage saturated \
+                     at 320000 µV, the edge of its ±320 mV range (the current is 3.200 A or more)";
+    assert_eq!(
+        got,
+        ["3.000", "3.000", saturated, saturated, "3.000", "3.000"],
+        "{got:#?}"
+    );
+}
+
+/// A chip that loses its calibration register (a brown-out resets it to 0) reads 0 A whatever
+/// flows. rig notices the 0 against the shunt voltage, writes the calibration again and refuses
+/// that one reading; the next conversion is right.
+#[test]
+fn an_ina219_that_lost_its_calibration_is_recalibrated_and_the_zero_refused() {
+    use embedded_hal::i2c::I2c;
+    use rig_daq::scheduler::Tick;
+    use rig_daq::source::Source;
+
+    let clock = Clock::virtual_clock();
+    let bus = MockBus::new();
+    let chip = MockIna219::new(clock.clone())
+        .with_current(Signal::constant(1.25), 0.1)
+        .with_bus_voltage(Signal::constant(12.0));
+    bus.attach(0x40, chip).unwrap();
+    let ina = Ina219::new(bus.clone(), 0x40, 0.1, 3.2).unwrap();
+    let mut source = Ina219Source::new("ina219-2", ina, 2, Calibration::IDENTITY, clock.clone());
+    let tick = |index: u64| Tick {
+        index,
+        deadline: ms(5 * (index + 1)),
+        lateness: Duration::ZERO,
+        missed_before: 0,
+    };
+    let mut poll = |k: u64| {
+        clock.advance(ms(5));
+        let mut out = Vec::new();
+        source
+            .poll(&tick(k), &mut out)
+            // Within the 12-bit ADC's 8-count steps at ±320 mV: 1.2496 A for 1.25 A.
+            .map(|()| (out[0].value * 1e3).round() / 1e3)
+            .map_err(|e| e.to_string())
+    };
+    assert_eq!(poll(0), Ok(1.25));
+    let mut b = bus.clone();
+    b.write(0x40, &[0x05, 0x00, 0x00]).unwrap();
+    let err = poll(1).unwrap_err();
+    assert!(err.contains("lost its calibration"), "{err}");
+    assert!(err.contains("about 1.250 A"), "{err}");
+    // Written again by the driver: the next conversion reads 1.25 A.
+    assert_eq!(poll(2), Ok(1.25));
+    assert_eq!(poll(3), Ok(1.25));
 }

@@ -170,6 +170,54 @@ pub enum Error<E: embedded_hal::i2c::Error> {
         /// Largest current the calibration represents, amps.
         max_current_a: f64,
     },
+    /// The shunt voltage sat at the edge of its PGA range: the current is at least this much,
+    /// so the reading is no measurement. (rig's calibration rounds the current LSB up, so the
+    /// shunt ADC saturates before the current register overflows and OVF never comes first.)
+    #[error(
+        "INA219 at 0x{address:02X}: shunt voltage saturated at {shunt_uv} µV, the edge of its \
+         ±{range_mv} mV range (the current is {max_current_a:.3} A or more)"
+    )]
+    Saturated {
+        /// 7-bit address.
+        address: u8,
+        /// Shunt voltage read, µV.
+        shunt_uv: i32,
+        /// The PGA range, mV.
+        range_mv: u16,
+        /// The current the range's edge stands for with this shunt, amps.
+        max_current_a: f64,
+    },
+    /// The current register read 0 for a shunt voltage that gives a current: the chip lost its
+    /// calibration register (a brown-out resets it to 0). The driver has written it again; the
+    /// next conversion reads true.
+    #[error(
+        "INA219 at 0x{address:02X}: current register 0 at shunt {shunt_uv} µV (about \
+         {expected_a:.3} A): the chip had lost its calibration; written again"
+    )]
+    CalibrationLost {
+        /// 7-bit address.
+        address: u8,
+        /// Shunt voltage read, µV.
+        shunt_uv: i32,
+        /// The current that shunt voltage stands for, amps.
+        expected_a: f64,
+    },
+}
+
+/// Current-register counts below which a 0 is taken as a current near 0, not a lost
+/// calibration: a conversion that ends between the driver's reads of the shunt and current
+/// registers can pair a small shunt voltage with the next conversion's 0.
+const LOST_CALIBRATION_MIN_COUNTS: i64 = 16;
+
+/// The shunt register's full scale for a PGA range, in its 10 µV counts (datasheet Table 7).
+fn shunt_full_scale_counts(range: ina219::configuration::ShuntVoltageRange) -> i32 {
+    use ina219::configuration::ShuntVoltageRange as R;
+    match range {
+        R::Fsr40mv => 4_000,
+        R::Fsr80mv => 8_000,
+        R::Fsr160mv => 16_000,
+        R::Fsr320mv => 32_000,
+    }
 }
 
 /// An INA219 with an integer calibration, driven through `ina219`.
@@ -266,10 +314,33 @@ where
         };
         let lsb_ua = self.calibration.current_lsb().0;
         let plsb_uw = self.calibration.power_lsb().0;
+        let shunt_10uv = m.shunt_voltage.shunt_voltage_10uv();
+        let full_scale = shunt_full_scale_counts(self.configuration.shunt_voltage_range);
+        if i32::from(shunt_10uv).abs() >= full_scale {
+            return Err(Error::Saturated {
+                address,
+                shunt_uv: m.shunt_voltage.shunt_voltage_uv(),
+                range_mv: (full_scale / 100) as u16,
+                max_current_a: f64::from(full_scale) * 1e-5 / self.shunt_ohms,
+            });
+        }
+        let current_raw = m.current.0 / lsb_ua.max(1);
+        // Datasheet equation 3: Current = Shunt × Cal / 4096.
+        let expected = i64::from(shunt_10uv) * i64::from(self.calibration.as_bits()) / 4096;
+        if current_raw == 0 && expected.abs() >= LOST_CALIBRATION_MIN_COUNTS {
+            self.dev
+                .calibrate(self.calibration)
+                .map_err(|source| Error::I2c { address, source })?;
+            return Err(Error::CalibrationLost {
+                address,
+                shunt_uv: m.shunt_voltage.shunt_voltage_uv(),
+                expected_a: expected as f64 * lsb_ua as f64 * 1e-6,
+            });
+        }
         Ok(Some(Ina219Reading {
-            shunt_raw: m.shunt_voltage.shunt_voltage_10uv(),
+            shunt_raw: shunt_10uv,
             bus_raw: m.bus_voltage.voltage_4mv(),
-            current_raw: m.current.0 / lsb_ua.max(1),
+            current_raw,
             power_raw: m.power.0 / plsb_uw.max(1),
             shunt_voltage_v: f64::from(m.shunt_voltage.shunt_voltage_uv()) * 1e-6,
             bus_voltage_v: f64::from(m.bus_voltage.voltage_mv()) * 1e-3,

@@ -47,7 +47,7 @@ pub use files::{recording_path, recover_unfinished, Recovered};
 pub use recording::{Recording, RecordingMaker};
 pub use rig::{mock, open_rig, open_rig_with, Rig, RigSource};
 pub use signals::{ignore_file_size_signal, SignalGuard, StopFlag};
-pub use summary::{drift_text, Drops, LinkGap, RecordSummary, StopCause};
+pub use summary::{drift_text, Drops, GapKind, LinkGap, RecordSummary, StopCause};
 pub use tick_loop::{TickLoop, TickOutcome};
 
 /// Why a recording could not start or did not finish cleanly.

@@ -28,11 +28,24 @@ impl Drops {
     }
 }
 
-/// A drive module's link that was down (a vanished serial port) for a run of ticks.
+/// What a [`LinkGap`] lost: a device's link, or a sensor's readings.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GapKind {
+    /// A drive module's (or servo chain's) link was down: a vanished serial port, a servo
+    /// that stopped answering.
+    Link,
+    /// A sensor on a bus (ADS1115, INA219) gave no reading: bus errors, refused readings.
+    Readings,
+}
+
+/// A run of ticks in which one source gave nothing: a drive module's link that was down (a
+/// vanished serial port), or a sensor whose reads failed.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct LinkGap {
-    /// The module's name.
+    /// The source's name (module or sensor).
     pub module: String,
+    /// What was lost.
+    pub kind: GapKind,
     /// The first tick the link was found down on.
     pub first_tick: u64,
     /// Ticks it stayed down (to the end of the run if `back` is false).
@@ -43,11 +56,35 @@ pub struct LinkGap {
     pub back: bool,
 }
 
+impl LinkGap {
+    /// The `/daq/events` kinds of this gap's start, return and end-of-run: `link_lost`,
+    /// `link_back`, `link_down` for a link; `readings_lost`, `readings_back`, `readings_down`
+    /// for a sensor.
+    pub fn event_kinds(kind: GapKind) -> [&'static str; 3] {
+        match kind {
+            GapKind::Link => ["link_lost", "link_back", "link_down"],
+            GapKind::Readings => ["readings_lost", "readings_back", "readings_down"],
+        }
+    }
+
+    /// How the gap's start is worded, at `tick`.
+    pub fn start_text(name: &str, kind: GapKind, tick: u64) -> String {
+        match kind {
+            GapKind::Link => format!("module {name}: link down at tick {tick}"),
+            GapKind::Readings => format!("sensor {name}: no readings from tick {tick}"),
+        }
+    }
+}
+
 impl fmt::Display for LinkGap {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (what, down) = match self.kind {
+            GapKind::Link => ("module", "link down from"),
+            GapKind::Readings => ("sensor", "no readings from"),
+        };
         write!(
             f,
-            "module {}: link down from tick {} for {} ticks ({:.3} s){}",
+            "{what} {}: {down} tick {} for {} ticks ({:.3} s){}",
             self.module,
             self.first_tick,
             self.ticks,
@@ -257,10 +294,14 @@ impl fmt::Display for RecordSummary {
                 .collect();
             write!(f, "; module clocks {}", drifts.join(", "))?;
         }
-        if !self.link_gaps.is_empty() {
+        for (kind, words) in [
+            (GapKind::Link, "link down"),
+            (GapKind::Readings, "no readings"),
+        ] {
             let gaps: Vec<String> = self
                 .link_gaps
                 .iter()
+                .filter(|g| g.kind == kind)
                 .map(|g| {
                     format!(
                         "{} {} ticks{}",
@@ -270,7 +311,9 @@ impl fmt::Display for RecordSummary {
                     )
                 })
                 .collect();
-            write!(f, "; link down {}", gaps.join(", "))?;
+            if !gaps.is_empty() {
+                write!(f, "; {words} {}", gaps.join(", "))?;
+            }
         }
         if !self.outside_calibration.is_empty() {
             let wheels: Vec<String> = self

@@ -13,7 +13,7 @@ use rig_clock::Clock;
 
 use super::recording::{Recording, RecordingMaker};
 use super::sink::Sink;
-use super::summary::{Drops, LinkGap, RecordSummary, StopCause};
+use super::summary::{Drops, GapKind, LinkGap, RecordSummary, StopCause};
 use super::writer::{Batch, Handoff};
 use super::{recover_unfinished, DaemonError, RecordOptions, Rig};
 use super::{Recovered, SNAPSHOTS_PER_S, STATS_EVERY_S};
@@ -98,7 +98,7 @@ pub struct TickLoop {
     /// Per source: whether its command or poll failed this tick.
     failed: Vec<bool>,
     /// Per source: since when (tick, host time) its link is down.
-    down: Vec<Option<(u64, Duration)>>,
+    down: Vec<Option<(u64, Duration, GapKind)>>,
     /// Links that were down and came back.
     link_gaps: Vec<LinkGap>,
     /// The tick and timing the last statistics (timing, health, clock) went out with.
@@ -534,24 +534,32 @@ impl TickLoop {
             let up = !self.failed[i] && rs.source.connected();
             match (up, self.down[i]) {
                 (false, None) => {
-                    self.down[i] = Some((tick.index, now));
+                    // Sources behind a link report its health; sensors on a bus do not.
+                    let kind = if rs.source.health().is_some() {
+                        GapKind::Link
+                    } else {
+                        GapKind::Readings
+                    };
+                    self.down[i] = Some((tick.index, now, kind));
                     let name = rs.source.name();
                     self.events.push((
-                        "link_lost".into(),
-                        format!("module {name}: link down at tick {}", tick.index),
+                        LinkGap::event_kinds(kind)[0].into(),
+                        LinkGap::start_text(name, kind, tick.index),
                     ));
                 }
-                (true, Some((first_tick, since))) => {
+                (true, Some((first_tick, since, kind))) => {
                     self.down[i] = None;
                     let gap = LinkGap {
                         module: rs.source.name().to_string(),
+                        kind,
                         first_tick,
                         ticks: tick.index - first_tick,
                         duration: now.saturating_sub(since),
                         back: true,
                     };
                     tracing::warn!("{gap}; back at tick {}", tick.index);
-                    self.events.push(("link_back".into(), gap.to_string()));
+                    self.events
+                        .push((LinkGap::event_kinds(kind)[1].into(), gap.to_string()));
                     self.link_gaps.push(gap);
                 }
                 _ => {}
@@ -802,15 +810,17 @@ impl TickLoop {
         let timing = self.scheduler.stats();
         let now = self.clock.now();
         for (i, down) in self.down.iter_mut().enumerate() {
-            if let Some((first_tick, since)) = down.take() {
+            if let Some((first_tick, since, kind)) = down.take() {
                 let gap = LinkGap {
                     module: self.rig.sources[i].source.name().to_string(),
+                    kind,
                     first_tick,
                     ticks: (self.last_tick + 1).saturating_sub(first_tick),
                     duration: now.saturating_sub(since),
                     back: false,
                 };
-                self.events.push(("link_down".into(), gap.to_string()));
+                self.events
+                    .push((LinkGap::event_kinds(kind)[2].into(), gap.to_string()));
                 self.link_gaps.push(gap);
             }
         }

@@ -1,7 +1,7 @@
 //! An INA219 as a source: its current register, calibrated, and its bus voltage.
 
 use rig_clock::Clock;
-use rig_drivers::ina219::Ina219;
+use rig_drivers::ina219::{Error, Ina219};
 
 use super::{Source, SourceError};
 use crate::calibration::Calibration;
@@ -47,9 +47,15 @@ where
     }
 
     fn poll(&mut self, tick: &Tick, out: &mut Vec<Sample>) -> Result<(), SourceError> {
-        let reading = self.chip.read().map_err(|e| SourceError::Bus {
-            sensor: format!("ina219 {}", self.name),
-            detail: e.to_string(),
+        let reading = self.chip.read().map_err(|e| {
+            let sensor = format!("ina219 {}", self.name);
+            let detail = e.to_string();
+            match e {
+                Error::Saturated { .. }
+                | Error::Overflow { .. }
+                | Error::CalibrationLost { .. } => SourceError::Refused { sensor, detail },
+                _ => SourceError::Bus { sensor, detail },
+            }
         })?;
         let Some(r) = reading else {
             return Err(SourceError::NotReady {

@@ -50,6 +50,15 @@ pub enum SourceError {
         /// The link's error.
         detail: String,
     },
+    /// A sensor answered, but with a reading that is no measurement (an INA219 whose shunt
+    /// voltage saturated or whose current register overflowed): refused, not recorded.
+    #[error("{sensor}: reading refused: {detail}")]
+    Refused {
+        /// The sensor.
+        sensor: String,
+        /// Why.
+        detail: String,
+    },
     /// A sensor had no new conversion for this tick.
     #[error("{sensor}: no new conversion this tick")]
     NotReady {
