@@ -233,35 +233,18 @@ fn a_flood_of_frames_at_the_ptys_full_speed_is_counted_and_the_tick_runs_through
     );
     assert_eq!((h1.resync_bytes, h1.crc_errors), (0, 0), "{h1:?}");
 
-    // The ticks take at most 64 frames a poll from a link's queue of 4096, so a flood that
-    // fills it costs frames, the module's own samples among them: each counted as it is
-    // dropped, and the samples' gaps as lost samples in the file.
+    // The flood is of HEARTBEATs, a host → module type: the link's reader sets each aside
+    // (counted) before its queue, so the module's own samples are never crowded out.
+    assert!(
+        h1.wrong_direction >= flooding.flood_frames && h1.wrong_direction <= h1.frames,
+        "{h1:?} against {flooding:?}"
+    );
+    assert_eq!(h1.queue_full, 0, "{h1:?}");
     let m1 = currents(&rec, 1);
     eprintln!("m1: {} currents", m1.len());
-    assert!(h1.queue_full > 0, "{h1:?}");
-    assert!(h1.queue_full <= h1.frames, "{h1:?}");
-    let first = m1.first().and_then(|s| s.sequence).unwrap();
-    let last = m1.last().and_then(|s| s.sequence).unwrap();
-    assert_eq!(
-        last - first + 1,
-        m1.len() as u64 + h1.dropped,
-        "every sample of the sequence recorded or counted lost: {h1:?}"
-    );
-    // Before and after the flood, nothing is lost: the losses lie within it (1.5 s, plus
-    // what the queue still held, 4096 frames, as it drained).
-    let lost_at: Vec<&Sample> = m1
-        .windows(2)
-        .filter(|p| p[1].sequence.unwrap() != p[0].sequence.unwrap() + 1)
-        .map(|p| p[1])
-        .collect();
-    let flood_from = m1[0].host_time + Duration::from_millis(400);
-    let flood_to = m1[0].host_time + Duration::from_millis(2200);
-    assert!(
-        lost_at
-            .iter()
-            .all(|s| s.host_time > flood_from && s.host_time < flood_to),
-        "{lost_at:?}"
-    );
+    contiguous(&m1);
+    assert_eq!(h1.dropped, 0, "{h1:?}");
+    assert!(m1.len() > 500, "{}", m1.len());
     let m2 = currents(&rec, 2);
     contiguous(&m2);
     assert!(m2.len() > 500, "{}", m2.len());

@@ -485,16 +485,18 @@ fn a_threaded_link_stamps_a_frame_when_it_arrived_not_when_it_was_read() {
     let clock = Clock::monotonic();
     let (mut link, mut master, _slave) = threaded_on(&port, &clock);
     let sent = clock.now();
-    master
-        .write_all(&wire(&Message::TimeSync { token: 9 }, 1))
-        .expect("write");
+    let reply = Message::TimeSyncReply {
+        token: 9,
+        module_time_us: 1234,
+    };
+    master.write_all(&wire(&reply, 1)).expect("write");
     // Read a long while after it arrived, as a tick busy elsewhere would.
     thread::sleep(Duration::from_millis(60));
     let f = link
         .recv(Duration::ZERO)
         .expect("recv")
         .expect("the frame is queued");
-    assert_eq!(f.message, Message::TimeSync { token: 9 });
+    assert_eq!(f.message, reply);
     let arrived = link.arrived_at().expect("stamped");
     let read = clock.now();
     assert!(arrived >= sent, "{arrived:?} before {sent:?}");
@@ -506,6 +508,73 @@ fn a_threaded_link_stamps_a_frame_when_it_arrived_not_when_it_was_read() {
         read - sent
     );
     assert_eq!(link.counters().frames, 1);
+}
+
+#[test]
+fn a_threaded_link_sets_host_types_aside_and_counts_what_its_full_queue_drops() {
+    use rig_drivers::link::{Sample, QUEUE_FRAMES};
+    let port = StablePath::new("threaded-queue");
+    let clock = Clock::monotonic();
+    let (mut link, mut master, _slave) = threaded_on(&port, &clock);
+    let sample = |seq: u16| {
+        let mut codes = [0i16; rig_drivers::link::MAX_CHANNELS];
+        codes[0] = seq as i16;
+        Message::Sample(Sample {
+            seq,
+            module_time_us: u32::from(seq) * 5000,
+            command_tick: 0,
+            flags: 0,
+            channels: 1,
+            codes,
+            amps_ma: [0; rig_drivers::link::MAX_CHANNELS],
+        })
+    };
+    // While nothing reads the link: 6000 samples, with a stray HEARTBEAT after every 60th.
+    let (samples, strays) = (6000u16, 100u64);
+    let mut bytes = Vec::new();
+    for seq in 0..samples {
+        bytes.extend(wire(&sample(seq), 1));
+        if seq % 60 == 59 {
+            bytes.extend(wire(
+                &Message::Heartbeat {
+                    state: ModuleState::Running,
+                },
+                1,
+            ));
+        }
+    }
+    let writer = thread::spawn(move || {
+        master.write_all(&bytes).expect("write");
+        master
+    });
+    let decoded = u64::from(samples) + strays;
+    let t = clock.now();
+    while link.counters().frames < decoded {
+        assert!(
+            clock.now() - t < Duration::from_secs(20),
+            "{:?}",
+            link.counters()
+        );
+        thread::sleep(Duration::from_millis(5));
+    }
+    let _master = writer.join().expect("writer");
+    let c = link.counters();
+    // The HEARTBEATs never took a place in the queue; the samples beyond its 4096 were
+    // dropped, each counted.
+    assert_eq!(c.wrong_direction, strays, "{c:?}");
+    assert_eq!(
+        c.queue_full,
+        u64::from(samples) - QUEUE_FRAMES as u64,
+        "{c:?}"
+    );
+    let mut got = Vec::new();
+    while let Some(f) = link.recv(Duration::ZERO).expect("recv") {
+        let Message::Sample(s) = f.message else {
+            panic!("{:?}", f.message)
+        };
+        got.push(s.seq);
+    }
+    assert_eq!(got, (0..QUEUE_FRAMES as u16).collect::<Vec<_>>());
 }
 
 #[test]
@@ -562,10 +631,13 @@ fn a_threaded_link_reopens_a_vanished_port_in_the_background_and_never_blocks() 
         assert_eq!(got[0], 0x00);
         assert_eq!(&got[1..], &wire(&Message::Identify, 1)[..]);
         // And frames flow from the new device.
-        m2.write_all(&wire(&Message::TimeSync { token: 3 }, 1))
-            .expect("write");
+        let reply = Message::TimeSyncReply {
+            token: 3,
+            module_time_us: 3000,
+        };
+        m2.write_all(&wire(&reply, 1)).expect("write");
         let f = link.recv(Duration::from_secs(2)).expect("recv");
-        assert_eq!(f.map(|f| f.message), Some(Message::TimeSync { token: 3 }));
+        assert_eq!(f.map(|f| f.message), Some(reply));
         (master, slave) = (m2, s2);
     }
 }

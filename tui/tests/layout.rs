@@ -29,6 +29,7 @@ fn status(t_s: f64, tick: u64, frames: u64) -> Status {
             resync_bytes: 0,
             timeouts: 0,
             queue_full: 0,
+            wrong_direction: 0,
         },
         clock: Some(ClockEstimate {
             offset_us: 1234.0,

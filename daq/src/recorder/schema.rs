@@ -354,6 +354,11 @@ pub struct LinkHealth {
     /// wire faster than the ticks take its frames). Absent in files written before it existed.
     #[serde(default)]
     pub queue_full: u64,
+    /// Frames of a host → module type that arrived from the module (a stray `HEARTBEAT`, an
+    /// echo), set aside by the link's reader before its queue so they cannot crowd the
+    /// module's samples out. Absent in files written before it existed.
+    #[serde(default)]
+    pub wrong_direction: u64,
 }
 
 /// A `/link/<module>/health` message.
@@ -369,7 +374,7 @@ pub struct HealthRecord {
 }
 
 /// JSON Schema of [`HealthRecord`].
-pub const HEALTH_JSON_SCHEMA: &str = r#"{"title":"rig.LinkHealth","description":"Counters of one drive-module link so far","type":"object","properties":{"tick":{"type":"integer"},"host_time_ns":{"type":"integer"},"frames":{"type":"integer"},"crc_errors":{"type":"integer"},"dropped":{"type":"integer"},"resync_bytes":{"type":"integer"},"timeouts":{"type":"integer"},"queue_full":{"type":"integer"}},"required":["tick","host_time_ns","frames","crc_errors","dropped","resync_bytes","timeouts"]}"#;
+pub const HEALTH_JSON_SCHEMA: &str = r#"{"title":"rig.LinkHealth","description":"Counters of one drive-module link so far","type":"object","properties":{"tick":{"type":"integer"},"host_time_ns":{"type":"integer"},"frames":{"type":"integer"},"crc_errors":{"type":"integer"},"dropped":{"type":"integer"},"resync_bytes":{"type":"integer"},"timeouts":{"type":"integer"},"queue_full":{"type":"integer"},"wrong_direction":{"type":"integer"}},"required":["tick","host_time_ns","frames","crc_errors","dropped","resync_bytes","timeouts"]}"#;
 
 /// A `/link/<module>/clock` message: the module clock against the host clock, from `TIME_SYNC`
 /// round trips (see [`crate::timesync`]). Module time = `offset_us` + (1 + `drift_ppm` × 10⁻⁶) ×

@@ -567,6 +567,7 @@ impl<L: Link + Send> Source for ModuleSource<L> {
             resync_bytes: c.skipped_bytes,
             timeouts: self.sync_timeouts,
             queue_full: c.queue_full,
+            wrong_direction: c.wrong_direction,
         })
     }
 

@@ -45,6 +45,10 @@ pub struct Counters {
     /// Good frames dropped because the link's receive queue was full: a sender flooding the
     /// wire faster than the ticks take its frames (the threaded serial link).
     pub queue_full: u64,
+    /// Good frames of a host → module type that arrived at the host (a module's stray
+    /// `HEARTBEAT`, an echo of the host's own frames): set aside by the threaded serial link's
+    /// reader, never queued.
+    pub wrong_direction: u64,
 }
 
 impl Counters {
@@ -59,6 +63,7 @@ impl Counters {
             + self.bad_length
             + self.segment_errors
             + self.queue_full
+            + self.wrong_direction
     }
 }
 

@@ -194,6 +194,18 @@ pub enum ParseError {
 }
 
 impl Message {
+    /// Whether a module sends this type to the host (`FAULT`, `SAMPLE`, `TIME_SYNC_REPLY`,
+    /// `IDENTITY`); the others go from the host to modules.
+    pub fn is_module_to_host(&self) -> bool {
+        matches!(
+            self,
+            Message::Fault { .. }
+                | Message::Sample(_)
+                | Message::TimeSyncReply { .. }
+                | Message::Identity(_)
+        )
+    }
+
     /// The type number.
     pub fn kind(&self) -> u8 {
         match self {

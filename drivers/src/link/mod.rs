@@ -36,7 +36,7 @@ pub use message::{
     BROADCAST, MAX_CHANNELS, PROTOCOL_VERSION,
 };
 pub use serial::{Reconnect, SerialLink};
-pub use threaded::{ThreadedSerialLink, BACKGROUND_RECONNECT};
+pub use threaded::{ThreadedSerialLink, BACKGROUND_RECONNECT, QUEUE_FRAMES};
 
 /// How long a drive module waits without a `COMMAND` or `HEARTBEAT` before it stops its motor
 /// (the protocol's watchdog, docs/protocol.md): a host must command every module more often.

@@ -294,6 +294,13 @@ impl Reader {
             let (used, frame) = self.decoder.push(bytes);
             bytes = &bytes[used..];
             if let Some(f) = frame {
+                // The host end takes only what modules send: a flood of host → module types
+                // (a stray HEARTBEAT stream, an echo) is counted here, not queued ahead of the
+                // module's samples.
+                if !f.message.is_module_to_host() {
+                    self.decoder.counters_mut().wrong_direction += 1;
+                    continue;
+                }
                 match self.tx.try_send((at, f)) {
                     Ok(()) => {}
                     Err(TrySendError::Full(_)) => {

@@ -203,6 +203,7 @@ impl<P: Port + Send> Source for DynamixelSource<P> {
             resync_bytes,
             timeouts: slot.timeouts,
             queue_full: 0,
+            wrong_direction: 0,
         })
     }
 
