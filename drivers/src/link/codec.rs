@@ -89,7 +89,7 @@ enum Reject {
 }
 
 /// Validate one COBS-encoded run (no delimiter); `scratch` receives the decoded bytes.
-fn check_run(run: &[u8], scratch: &mut [u8; MAX_RUN]) -> Result<Frame, Reject> {
+fn check_run(run: &[u8], scratch: &mut [u8; MAX_RUN], check_crc: bool) -> Result<Frame, Reject> {
     let src = &mut scratch[..run.len()];
     src.copy_from_slice(run);
     let n = cobs::decode_in_place(src).map_err(|_| Reject::Cobs)?;
@@ -99,7 +99,7 @@ fn check_run(run: &[u8], scratch: &mut [u8; MAX_RUN]) -> Result<Frame, Reject> {
     }
     let body = &raw[..n - 2];
     let crc = u16::from_le_bytes([raw[n - 2], raw[n - 1]]);
-    if CRC16.checksum(body) != crc {
+    if check_crc && CRC16.checksum(body) != crc {
         return Err(Reject::Crc);
     }
     if body[0] != PROTOCOL_VERSION {
@@ -126,6 +126,7 @@ pub struct Decoder {
     scratch: [u8; MAX_RUN],
     counters: Counters,
     seq: SeqTracker,
+    check_crc: bool,
 }
 
 impl Default for Decoder {
@@ -144,7 +145,14 @@ impl Decoder {
             scratch: [0; MAX_RUN],
             counters: Counters::default(),
             seq: SeqTracker::default(),
+            check_crc: true,
         }
+    }
+
+    /// Stop checking CRCs (a frame with a wrong one is taken as good). Only for a mock module
+    /// that plays a broken receiver, so the conformance suite can be shown to catch it.
+    pub fn skip_crc_check(&mut self) {
+        self.check_crc = false;
     }
 
     /// What has been seen so far.
@@ -235,7 +243,7 @@ impl Decoder {
         if len == 0 {
             return None; // an empty run: back-to-back delimiters are allowed
         }
-        let first = match check_run(&self.run[..len], &mut self.scratch) {
+        let first = match check_run(&self.run[..len], &mut self.scratch, self.check_crc) {
             Ok(f) => {
                 if overflowed {
                     self.counters.resyncs += 1;
@@ -246,7 +254,7 @@ impl Decoder {
         };
         // Garbage in front of a frame: look for a good frame starting later in the run.
         for start in 1..len.saturating_sub(OVERHEAD) {
-            if let Ok(f) = check_run(&self.run[start..len], &mut self.scratch) {
+            if let Ok(f) = check_run(&self.run[start..len], &mut self.scratch, self.check_crc) {
                 self.counters.resyncs += 1;
                 self.counters.skipped_bytes += start as u64;
                 return Some(self.deliver(f));

@@ -8,13 +8,16 @@
 //!   (`serialport`, reconnects a vanished port) and [`CanLink`] over a [`CanTransport`]: the
 //!   in-process [`CanBus`] for tests, or SocketCAN on Linux ([`SocketCan`]); and
 //!   [`ThreadedSerialLink`], the serial link rig's tick uses: a reader thread stamps each frame
-//!   on arrival and reopens a vanished port in the background, so sending never waits.
+//!   on arrival and reopens a vanished port in the background, so sending never waits;
+//! - [`conformance`]: the suite `rig check-module` runs, every rule of the spec checked against
+//!   a live module.
 //!
 //! Transports are thin: all protocol logic is in the codecs, which the mocks use too.
 
 pub mod can;
 pub mod can_bus;
 pub mod codec;
+pub mod conformance;
 pub mod counters;
 pub mod error;
 pub mod fields;

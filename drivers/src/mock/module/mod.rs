@@ -14,7 +14,10 @@
 //! chain (`variant`, `vcc_v`, `wiring`, `pga`, `data_rate`), the chain's own error against the
 //! true current (`sensor_gain`, `sensor_offset_a`: what a calibration has to find), the motor
 //! (`motor`), `baud` (wire pacing), `module_amps`, and on a serial wire seconds of line noise
-//! (`garbage_ms`) or a flood of frames at the port's full speed (`flood_ms`).
+//! (`garbage_ms`) or a flood of frames at the port's full speed (`flood_ms`), `first_seq` (the
+//! first sample's seq, so a wrap of the 16-bit seq comes within seconds), and `breaks`:
+//! deliberate departures from docs/protocol.md ([`Break`]), so the conformance suite
+//! ([`crate::link::conformance`]) can be shown to catch each by name.
 //!
 //! The sensor chain is the real one in software: the motor current feeds an
 //! [`Acs712Model`](crate::mock::signal::Acs712Model) whose output is an input of a
@@ -118,6 +121,75 @@ pub struct ModuleConfig {
     pub flood_ms: u64,
     /// When [`ModuleConfig::flood_ms`] starts, ms after the stream first started.
     pub flood_after_ms: u64,
+    /// The seq of the module's first `SAMPLE` (0 at power-up, as firmware starts): near 65535
+    /// the 16-bit wrap comes within seconds instead of 5½ minutes.
+    pub first_seq: u16,
+    /// Departures from the spec to play (none for a module that keeps it).
+    pub breaks: Vec<Break>,
+}
+
+/// A deliberate departure from docs/protocol.md, for showing that the conformance suite catches
+/// it (`rig mock module --break watchdog,crc`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Break {
+    /// The watchdog never fires: silence leaves the stream (and motor) running.
+    Watchdog,
+    /// Discarded frames earn no `FAULT BAD_FRAME`.
+    BadFrame,
+    /// The receiver skips the CRC check: a frame with a wrong CRC is acted on.
+    Crc,
+    /// A `COMMAND` with a reserved mode is applied as `DUTY`, with no `FAULT MOTOR`.
+    UnknownMode,
+    /// `STOP_ALL` to the broadcast id is ignored (only the module's own id stops it).
+    StopBroadcast,
+    /// The 20th `SAMPLE` of each stream is not sent, its seq skipped, as if the module had
+    /// lost it.
+    Seq,
+    /// Frames for any module id are acted on, as if addressed to this module.
+    OtherId,
+    /// HEARTBEAT does not feed the watchdog (only COMMAND does).
+    Heartbeat,
+}
+
+impl Break {
+    /// Every break, in the order `--help` lists them.
+    pub const ALL: [Break; 8] = [
+        Break::Watchdog,
+        Break::BadFrame,
+        Break::Crc,
+        Break::UnknownMode,
+        Break::StopBroadcast,
+        Break::Seq,
+        Break::OtherId,
+        Break::Heartbeat,
+    ];
+
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Break::Watchdog => "watchdog",
+            Break::BadFrame => "bad-frame",
+            Break::Crc => "crc",
+            Break::UnknownMode => "unknown-mode",
+            Break::StopBroadcast => "stop-broadcast",
+            Break::Seq => "seq",
+            Break::OtherId => "other-id",
+            Break::Heartbeat => "heartbeat",
+        }
+    }
+}
+
+impl std::str::FromStr for Break {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Break::ALL
+            .into_iter()
+            .find(|b| b.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Break::ALL.iter().map(|b| b.name()).collect();
+                format!("unknown break {s:?}; one of {}", names.join(", "))
+            })
+    }
 }
 
 impl Default for ModuleConfig {
@@ -150,11 +222,18 @@ impl Default for ModuleConfig {
             garbage_after_ms: 0,
             flood_ms: 0,
             flood_after_ms: 0,
+            first_seq: 0,
+            breaks: Vec::new(),
         }
     }
 }
 
 impl ModuleConfig {
+    /// Whether the module plays this departure from the spec.
+    pub fn breaks(&self, b: Break) -> bool {
+        self.breaks.contains(&b)
+    }
+
     /// The ADS1115 channel the wiring uses (AIN0, or AIN0 − AIN3).
     pub fn channel(&self) -> Channel {
         match self.wiring {
@@ -224,6 +303,8 @@ pub struct MockModule<P: Plant = DcMotor> {
     adc_ready: Duration,
     /// Host time the sample stream first started (for the fault knob).
     stream_started: Option<Duration>,
+    /// Samples sent since the stream last started.
+    stream_samples: u32,
 }
 
 impl<P: Plant> std::fmt::Debug for MockModule<P> {
@@ -279,6 +360,7 @@ impl<P: Plant> MockModule<P> {
         // (with the oscillator at its slowest, −10 %).
         let adc_ready =
             now + crate::mock::ads1115::DEFAULT_STARTUP + config.data_rate.conversion_time(0.9) * 3;
+        let first_seq = config.first_seq;
         Ok(MockModule {
             sensor: Acs712::new(config.variant, config.vcc_v),
             config,
@@ -290,12 +372,13 @@ impl<P: Plant> MockModule<P> {
             pending: VecDeque::new(),
             command_tick: Sample::NO_COMMAND,
             streaming: false,
-            seq: 0,
+            seq: first_seq,
             next_sample_us: 0,
             last_feed: now,
             true_current_a: 0.0,
             adc_ready,
             stream_started: None,
+            stream_samples: 0,
         })
     }
 
@@ -357,7 +440,9 @@ impl<P: Plant> MockModule<P> {
         if self.streaming {
             consider(self.config.host_time_of(self.next_sample_us));
             // The watchdog arms with the stream, whatever the motor output (protocol §6).
-            consider(self.last_feed + WATCHDOG);
+            if !self.config.breaks(Break::Watchdog) {
+                consider(self.last_feed + WATCHDOG);
+            }
         }
         next
     }
@@ -395,7 +480,10 @@ impl<P: Plant> MockModule<P> {
                 self.drive = d;
                 self.pending.pop_front();
             }
-            if self.streaming && e >= self.last_feed + WATCHDOG {
+            if self.streaming
+                && e >= self.last_feed + WATCHDOG
+                && !self.config.breaks(Break::Watchdog)
+            {
                 self.stop();
                 // The detail is the silence, ms (as the reference firmware sends it).
                 let silence_ms = (e - self.last_feed).as_millis();
@@ -411,6 +499,10 @@ impl<P: Plant> MockModule<P> {
                 let s = self.sample(self.next_sample_us);
                 out.push((e, Message::Sample(s)));
                 self.seq = self.seq.wrapping_add(1);
+                self.stream_samples += 1;
+                if self.config.breaks(Break::Seq) && self.stream_samples == 19 {
+                    self.seq = self.seq.wrapping_add(1);
+                }
                 self.next_sample_us += u64::from(self.config.sample_period_us.max(1));
             }
         }
@@ -457,6 +549,7 @@ impl<P: Plant> MockModule<P> {
     fn start_stream(&mut self, t: Duration) {
         if !self.streaming {
             self.streaming = true;
+            self.stream_samples = 0;
             self.stream_started.get_or_insert(t);
             // First sample one period from now, on the module's clock.
             self.next_sample_us =
@@ -467,16 +560,23 @@ impl<P: Plant> MockModule<P> {
     /// Take a frame received at host time `t`; replies go to `out`. Frames for other modules
     /// are ignored.
     pub fn handle_at(&mut self, t: Duration, frame: &Frame, out: &mut Vec<Outgoing>) {
-        if frame.module != self.config.id && frame.module != BROADCAST {
+        if frame.module != self.config.id
+            && frame.module != BROADCAST
+            && !self.config.breaks(Break::OtherId)
+        {
             return;
         }
         self.advance_to(t, out);
         let t = t.max(self.now);
         match frame.message {
+            Message::StopAll
+                if frame.module == BROADCAST && self.config.breaks(Break::StopBroadcast) => {}
             Message::StopAll => self.stop(),
             Message::Command(c) => self.command(t, c, out),
             Message::Heartbeat { state } => {
-                self.last_feed = t;
+                if !self.config.breaks(Break::Heartbeat) {
+                    self.last_feed = t;
+                }
                 if state == ModuleState::Running {
                     self.start_stream(t);
                 }
@@ -506,6 +606,9 @@ impl<P: Plant> MockModule<P> {
                 wheel_rad_s: f64::from(c.value) / 1000.0,
             },
             Mode::Duty => Drive::Duty {
+                duty: (f64::from(c.value) / 10000.0).clamp(-1.0, 1.0),
+            },
+            Mode::Reserved(_) if self.config.breaks(Break::UnknownMode) => Drive::Duty {
                 duty: (f64::from(c.value) / 10000.0).clamp(-1.0, 1.0),
             },
             Mode::Reserved(m) => {

@@ -12,7 +12,7 @@ use rand::{Rng, SeedableRng};
 use rig_clock::Clock;
 use serialport::SerialPort;
 
-use super::{MockModule, Outgoing, Plant};
+use super::{Break, MockModule, Outgoing, Plant};
 use crate::link::{
     encode, CanDecoder, CanEncoder, CanTransport, Counters, Decoder, Frame, Link, Message, Result,
     MAX_WIRE,
@@ -73,9 +73,19 @@ impl Impairments {
 /// with the running count as its detail (docs/protocol.md: one per run that fails COBS, length,
 /// CRC, version or payload-length checks; an over-long run is one however long it is; a
 /// well-formed frame of a reserved type or for another id is ignored, not bad).
-fn bad_frame_faults(dec: &Decoder, reported: &mut u64, t: Duration, out: &mut Vec<Outgoing>) {
+/// With `silent` ([`Break::BadFrame`]) the count goes on but no fault is sent.
+fn bad_frame_faults(
+    dec: &Decoder,
+    reported: &mut u64,
+    t: Duration,
+    out: &mut Vec<Outgoing>,
+    silent: bool,
+) {
     let c = dec.counters();
     let discarded = c.cobs_errors + c.runts + c.crc_errors + c.bad_version + c.bad_length;
+    if silent {
+        *reported = discarded;
+    }
     while *reported < discarded {
         *reported += 1;
         out.push((
@@ -141,6 +151,10 @@ impl<P: Plant> ModuleLink<P> {
     pub fn new(module: MockModule<P>, clock: Clock) -> Self {
         let c = module.config();
         let faults = Impairments::new(c.drop_rate, c.corrupt_rate, c.seed);
+        let mut module_dec = Decoder::new();
+        if c.breaks(Break::Crc) {
+            module_dec.skip_crc_check();
+        }
         ModuleLink {
             module,
             clock,
@@ -150,7 +164,7 @@ impl<P: Plant> ModuleLink<P> {
             host_line_free: Duration::ZERO,
             module_line_free: Duration::ZERO,
             host_dec: Decoder::new(),
-            module_dec: Decoder::new(),
+            module_dec,
             host_frames: VecDeque::new(),
             last_arrival: None,
             scratch: Vec::new(),
@@ -189,6 +203,7 @@ impl<P: Plant> ModuleLink<P> {
                     &mut self.bad_frames,
                     at,
                     &mut self.scratch,
+                    self.module.config().breaks(Break::BadFrame),
                 );
                 if let Some(f) = f {
                     self.module.handle_at(at, &f, &mut self.scratch);
@@ -266,6 +281,17 @@ impl<P: Plant> Link for ModuleLink<P> {
 
     fn arrived_at(&self) -> Option<Duration> {
         self.last_arrival
+    }
+}
+
+impl<P: Plant> crate::link::conformance::RawLink for ModuleLink<P> {
+    fn write_raw(&mut self, bytes: &[u8]) -> Result<()> {
+        let now = self.clock.now();
+        self.pump(now);
+        let arrive = now.max(self.host_line_free) + self.module.config().wire_time(bytes.len());
+        self.host_line_free = arrive;
+        self.to_module.push_back((arrive, bytes.to_vec()));
+        Ok(())
     }
 }
 
@@ -404,6 +430,9 @@ pub fn serve_serial<P: Plant>(
     let c = module.config().clone();
     let mut faults = Impairments::new(c.drop_rate, c.corrupt_rate, c.seed);
     let mut dec = Decoder::new();
+    if c.breaks(Break::Crc) {
+        dec.skip_crc_check();
+    }
     let mut rx = [0u8; 256];
     let mut out = Vec::new();
     let mut stats = ServeStats::default();
@@ -451,7 +480,13 @@ pub fn serve_serial<P: Plant>(
                     let (used, f) = dec.push(rest);
                     rest = &rest[used..];
                     // The frames discarded on the way, in their order with the good one.
-                    bad_frame_faults(&dec, &mut bad_frames, t, &mut out);
+                    bad_frame_faults(
+                        &dec,
+                        &mut bad_frames,
+                        t,
+                        &mut out,
+                        c.breaks(Break::BadFrame),
+                    );
                     let Some(f) = f else { continue };
                     stats.frames_received += 1;
                     if f.module == c.id || f.module == crate::link::BROADCAST {
