@@ -54,6 +54,8 @@ enum Command {
     Tui(cmd::tui::Args),
     /// Validate a rig.toml, including the ADS1115 scan plans against the tick period.
     CheckConfig(cmd::check_config::Args),
+    /// Check a drive module against docs/protocol.md, rule by rule (the conformance suite).
+    CheckModule(cmd::check_module::Args),
 }
 
 fn main() -> ExitCode {
@@ -127,6 +129,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Rank(args) => cmd::rank::run(args),
         Command::Calibrate(args) => cmd::calibrate::run(args),
         Command::CheckConfig(args) => cmd::check_config::run(args),
+        Command::CheckModule(args) => cmd::check_module::run(args),
         Command::Tui(args) => cmd::tui::run(args),
     }
 }

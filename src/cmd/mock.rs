@@ -180,6 +180,16 @@ pub struct ModuleArgs {
     /// Stop after this many seconds (default: run until killed).
     #[arg(long)]
     pub seconds: Option<f64>,
+    /// Departures from docs/protocol.md to play, comma-separated, so `rig check-module` can be
+    /// seen to catch them: watchdog (never fires), bad-frame (no FAULT BAD_FRAME), crc (frames
+    /// with a bad CRC acted on), unknown-mode (reserved modes applied as DUTY), stop-broadcast
+    /// (broadcast STOP_ALL ignored), seq (the 20th sample of each stream lost), other-id (frames
+    /// for any id acted on), heartbeat (HEARTBEAT does not feed the watchdog).
+    #[arg(long = "break", value_name = "BREAK", value_delimiter = ',')]
+    pub breaks: Vec<rig_drivers::mock::module::Break>,
+    /// The first sample's seq (65400 brings the 16-bit wrap within a second of stream).
+    #[arg(long, default_value_t = 0)]
+    pub first_seq: u16,
     /// Serve under SCHED_FIFO with locked memory, as steady as a module's firmware (a shared
     /// machine otherwise delays the mock's samples by milliseconds; refused without the right
     /// privileges, with a warning).
@@ -208,6 +218,8 @@ impl ModuleArgs {
             garbage_after_ms: self.garbage_after_ms,
             flood_ms: self.flood_ms,
             flood_after_ms: self.flood_after_ms,
+            first_seq: self.first_seq,
+            breaks: self.breaks.clone(),
             ..ModuleConfig::default()
         }
     }
@@ -407,6 +419,10 @@ mod tests {
             "500",
             "--flood-ms",
             "300",
+            "--break",
+            "watchdog,seq",
+            "--first-seq",
+            "65500",
         ])
         .expect("parses");
         let MockCommand::Module(a) = cli.c else {
@@ -425,6 +441,11 @@ mod tests {
         );
         assert_eq!(a.seconds, Some(2.0));
         assert_eq!(c.baud, 115_200);
+        use rig_drivers::mock::module::Break;
+        assert_eq!(
+            (c.breaks, c.first_seq),
+            (vec![Break::Watchdog, Break::Seq], 65500)
+        );
     }
 
     #[test]

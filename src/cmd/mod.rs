@@ -3,6 +3,7 @@
 pub mod analyze;
 pub mod calibrate;
 pub mod check_config;
+pub mod check_module;
 pub mod demo;
 pub mod export;
 pub mod fit;
