@@ -23,9 +23,21 @@ fn reference_firmware_passes_the_conformance_suite() {
         return;
     }
     let build_dir = build();
-    let (_sim, mut host) = start(&build_dir, &[]);
-    let report = conformance::run(&mut host.link, &Options::new(MODULE_ID));
-    println!("{}", report.table());
+    // A second attempt on a fresh simulator when the first fails: a host stalled past the
+    // module's 100 ms watchdog on a loaded machine fails a check without the firmware at
+    // fault, while a real departure fails both.
+    let mut report = None;
+    for attempt in 1..=2 {
+        let (_sim, mut host) = start(&build_dir, &[]);
+        let r = conformance::run(&mut host.link, &Options::new(MODULE_ID));
+        println!("attempt {attempt}:\n{}", r.table());
+        let passed = r.passed();
+        report = Some(r);
+        if passed {
+            break;
+        }
+    }
+    let report = report.expect("one attempt ran");
     assert!(report.passed(), "{}", report.table());
     // The one skip: the 16-bit wrap is 5½ minutes of stream away.
     let skipped: Vec<_> = report

@@ -1194,8 +1194,14 @@ fn stop_all(s: &mut Session<'_>, to: u8) -> Step<Verdict> {
     let (t_stop, in_flight) = s.sync_reply(0x0DD0_0002)?;
     for f in &in_flight {
         match f.message {
-            Message::Sample(x) if x.module_time_us.wrapping_sub(t_stop) > u32::MAX / 2 => {}
-            Message::Sample(_) => {}
+            // Stamped at or before the module handled the TIME_SYNC after the STOP_ALL.
+            Message::Sample(x) if t_stop.wrapping_sub(x.module_time_us) <= u32::MAX / 2 => {}
+            Message::Sample(_) => {
+                return fail(
+                    format!("no SAMPLE stamped after the STOP_ALL (handled by {t_stop} µs)"),
+                    show(f),
+                )
+            }
             _ => return fail("only SAMPLEs in flight", show(f)),
         }
     }
