@@ -645,21 +645,38 @@ fn first_sample(s: &mut Session<'_>) -> Step<Verdict> {
     bytes.extend(wire(id, &s.command(tick, s.mode())));
     s.raw(&bytes)?;
     s.last_tick = Some(tick);
-    let (t_sync, _) = s.sync_reply(0x0DD0_0003)?;
+    // The SAMPLE first: a module that answers late may send it before the reply.
     let (f, before) = s.wait_for(
         "a SAMPLE after the COMMAND",
         s.opts.frame_timeout,
         is_sample,
     )?;
     let first = sample_of(&f);
-    let stray = not_samples(&before);
+    let reply = |f: &Frame| match f.message {
+        Message::TimeSyncReply {
+            token: 0x0DD0_0003,
+            module_time_us,
+        } => Some(module_time_us),
+        _ => None,
+    };
+    let stray: Vec<Frame> = before
+        .iter()
+        .filter(|f| reply(f).is_none())
+        .copied()
+        .collect();
     if !stray.is_empty() {
         return fail("only the SAMPLE", show_all(&stray));
     }
+    let t_sync = match before.iter().find_map(reply) {
+        Some(t) => t,
+        None => s.sync_reply(0x0DD0_0003)?.0,
+    };
+    // Stamped before the reply is fine (a reply carries the time it is sent, and the stream
+    // can only have started at the COMMAND); the COMMAND's own wire time and 1 ms of sending
+    // separate the TIME_SYNC from it.
     let after = first.module_time_us.wrapping_sub(t_sync);
-    // The COMMAND's own wire time and 1 ms of sending separate the TIME_SYNC from it.
     let limit = period + s.wire_us(14) + 1000;
-    if after > u32::MAX / 2 || after > limit {
+    if after <= u32::MAX / 2 && after > limit {
         return fail(
             format!(
                 "the first SAMPLE within one period ({}) of the COMMAND",
@@ -676,7 +693,7 @@ fn first_sample(s: &mut Session<'_>) -> Step<Verdict> {
     }
     pass(format!(
         "first SAMPLE {} after the COMMAND, tick {tick}",
-        ms(after)
+        ms(if after > u32::MAX / 2 { 0 } else { after })
     ))
 }
 
@@ -730,14 +747,22 @@ fn command_mode(s: &mut Session<'_>, mode: Mode, cap: u16, name: &str) -> Step<V
             return fail(format!("{name} COMMANDs accepted"), show_all(&before));
         }
     }
-    // A SAMPLE sent after the fence's answer was made after the last COMMAND was applied.
-    s.fence()?;
-    let (f, _) = s.wait_for("a SAMPLE", s.opts.frame_timeout, is_sample)?;
-    let got = sample_of(&f).command_tick;
-    if got != last {
+    // The last tick shows within 20 samples, the host repeating it (which feeds the watchdog).
+    let mut got = Vec::new();
+    while got.len() < 20 {
+        let (f, _) = s.wait_for("a SAMPLE", s.opts.frame_timeout, is_sample)?;
+        let t = sample_of(&f).command_tick;
+        if t == last {
+            break;
+        }
+        got.push(t);
+        let m = s.command(last, mode);
+        s.send(id, &m)?;
+    }
+    if got.len() == 20 {
         return fail(
             format!("SAMPLEs carrying the last {name} tick {last}"),
-            format!("tick {got}"),
+            format!("ticks {:?}", &got[got.len() - 3..]),
         );
     }
     pass(format!("stream started, ticks echoed ({tick}…{last})"))
@@ -1110,28 +1135,34 @@ fn watchdog(s: &mut Session<'_>) -> Step<Verdict> {
     // The last COMMAND, at value 0: the watchdog arms whatever the motor output.
     let tick = s.tick();
     let mut bytes = wire(id, &s.command(tick, s.mode()));
-    let t_cmd = if s.has_sync() {
+    let (t_cmd, early) = if s.has_sync() {
         bytes.extend(wire(id, &Message::TimeSync { token: 0x0DD0_0001 }));
         s.raw(&bytes)?;
-        Some(s.sync_reply(0x0DD0_0001)?.0)
+        let (t, early) = s.sync_reply(0x0DD0_0001)?;
+        (Some(t), early)
     } else {
         s.raw(&bytes)?;
-        None
+        (None, Vec::new())
     };
     s.last_tick = Some(tick);
-    let (f, before) = s.wait_for(
-        "FAULT WATCHDOG after 100 ms without COMMAND or HEARTBEAT",
-        s.opts.frame_timeout + crate::link::WATCHDOG,
-        |f| {
-            matches!(
-                f.message,
-                Message::Fault {
-                    code: FaultCode::Watchdog,
-                    ..
-                }
-            )
-        },
-    )?;
+    let is_watchdog = |f: &Frame| {
+        matches!(
+            f.message,
+            Message::Fault {
+                code: FaultCode::Watchdog,
+                ..
+            }
+        )
+    };
+    // A module that answers the TIME_SYNC late may have fired before its reply.
+    let (f, before) = match early.iter().position(is_watchdog) {
+        Some(i) => (early[i], early[..i].to_vec()),
+        None => s.wait_for(
+            "FAULT WATCHDOG after 100 ms without COMMAND or HEARTBEAT",
+            s.opts.frame_timeout + crate::link::WATCHDOG,
+            is_watchdog,
+        )?,
+    };
     let Message::Fault { detail, .. } = f.message else {
         return fail("FAULT WATCHDOG", show(&f));
     };

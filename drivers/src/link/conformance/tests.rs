@@ -39,6 +39,22 @@ fn the_wrap_is_checked_when_it_is_near() {
     assert_eq!(r.counts(), (CHECKS.len(), 0, 0), "{}", r.table());
 }
 
+#[test]
+fn a_late_time_sync_reply_fails_only_the_time_sync_check() {
+    // Late but within rig's 100 ms: allowed (docs/protocol.md, Timing), everything passes.
+    let r = against(ModuleConfig {
+        sync_reply_delay_us: 30_000,
+        ..ModuleConfig::default()
+    });
+    assert!(r.passed(), "{}", r.table());
+    // Past it: the time-sync check fails, and no other check fails for it.
+    let r = against(ModuleConfig {
+        sync_reply_delay_us: 150_000,
+        ..ModuleConfig::default()
+    });
+    assert_eq!(r.failed_names(), ["time-sync"], "{}", r.table());
+}
+
 /// Each of the mock module's breaks and the checks it must fail, exactly.
 const BREAKS: &[(Break, &[&str])] = &[
     (Break::Watchdog, &["unknown-mode-running", "watchdog"]),

@@ -132,6 +132,9 @@ pub struct ModuleLink<P: Plant = super::DcMotor> {
     /// Arrival time of the frame `recv` returned last.
     last_arrival: Option<Duration>,
     scratch: Vec<Outgoing>,
+    /// What the module sends later than now (a delayed `TIME_SYNC_REPLY`), in time order: it
+    /// takes the line when due, not before, so frames due earlier are not held behind it.
+    later: VecDeque<Outgoing>,
     /// Discarded frames already answered with `FAULT BAD_FRAME`.
     bad_frames: u64,
     /// Silence the module (it goes on running but sends nothing): a module that stops answering.
@@ -168,6 +171,7 @@ impl<P: Plant> ModuleLink<P> {
             host_frames: VecDeque::new(),
             last_arrival: None,
             scratch: Vec::new(),
+            later: VecDeque::new(),
             bad_frames: 0,
             mute: false,
         }
@@ -213,7 +217,14 @@ impl<P: Plant> ModuleLink<P> {
         self.module.advance_to(now, &mut self.scratch);
         let id = self.module.id();
         let mut buf = [0u8; MAX_WIRE];
-        for (t, m) in self.scratch.drain(..) {
+        for o in self.scratch.drain(..) {
+            let i = self.later.partition_point(|l| l.0 <= o.0);
+            self.later.insert(i, o);
+        }
+        while self.later.front().is_some_and(|o| o.0 <= now) {
+            let Some((t, m)) = self.later.pop_front() else {
+                break;
+            };
             if self.mute {
                 continue;
             }
@@ -266,6 +277,7 @@ impl<P: Plant> Link for ModuleLink<P> {
                 self.to_host.front().map(|x| x.0),
                 self.to_module.front().map(|x| x.0),
                 self.module.next_event(),
+                self.later.front().map(|x| x.0),
             ]
             .into_iter()
             .flatten()
