@@ -1,7 +1,8 @@
 //! `rig check-module` end to end: the conformance suite in one process against `rig mock module`
 //! in another, over a real pseudo-terminal. The clean mock passes every check (exit 0, the wrap
 //! skipped and said so); each `--break` fails exactly the checks it should, by name (exit 1);
-//! `--mock` runs the same without a second process; a missing port is said plainly.
+//! `--mock` runs the same without a second process; a missing port, or one where no module
+//! answers, is said plainly.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Output, Stdio};
@@ -211,4 +212,26 @@ fn a_port_that_is_not_there_is_said_plainly() {
         "{err}"
     );
     assert!(out.stdout.is_empty());
+}
+
+#[test]
+fn a_port_where_no_module_answers_is_said_plainly_within_seconds() {
+    // A pseudo-terminal with a Dynamixel chain behind it: bytes go in, no IDENTITY comes out.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rig"))
+        .args(["mock", "dynamixel", "--pty", "--seconds", "30"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starts rig mock dynamixel");
+    let stdout = child.stdout.take().expect("stdout piped");
+    let _chain = Mock(child);
+    let mut path = String::new();
+    BufReader::new(stdout).read_line(&mut path).unwrap();
+    let out = check(&[path.trim()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("no IDENTITY from module 1 on") && err.contains("within 3 s"),
+        "{err}"
+    );
 }
