@@ -1,6 +1,7 @@
 //! The suite against the in-process mock module on a virtual clock: deterministic and fast.
-//! The same against real PTYs, the `rig mock module` process and the reference firmware is in
-//! `drivers/tests/conformance_pty.rs`, `drivers/tests/firmware_conformance.rs` and the CLI tests.
+//! The same over real PTYs: against `rig mock module` in its own process in `tests/check_module.rs`
+//! (the CLI), against the reference firmware under simavr in
+//! `drivers/tests/firmware_conformance.rs`.
 
 use super::*;
 use crate::mock::module::serve::ModuleLink;
