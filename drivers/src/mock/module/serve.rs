@@ -12,7 +12,7 @@ use rand::{Rng, SeedableRng};
 use rig_clock::Clock;
 use serialport::SerialPort;
 
-use super::{MockModule, Outgoing, Plant};
+use super::{Break, MockModule, Outgoing, Plant};
 use crate::link::{
     encode, CanDecoder, CanEncoder, CanTransport, Counters, Decoder, Frame, Link, Message, Result,
     MAX_WIRE,
@@ -73,9 +73,19 @@ impl Impairments {
 /// with the running count as its detail (docs/protocol.md: one per run that fails COBS, length,
 /// CRC, version or payload-length checks; an over-long run is one however long it is; a
 /// well-formed frame of a reserved type or for another id is ignored, not bad).
-fn bad_frame_faults(dec: &Decoder, reported: &mut u64, t: Duration, out: &mut Vec<Outgoing>) {
+/// With `silent` ([`Break::BadFrame`]) the count goes on but no fault is sent.
+fn bad_frame_faults(
+    dec: &Decoder,
+    reported: &mut u64,
+    t: Duration,
+    out: &mut Vec<Outgoing>,
+    silent: bool,
+) {
     let c = dec.counters();
     let discarded = c.cobs_errors + c.runts + c.crc_errors + c.bad_version + c.bad_length;
+    if silent {
+        *reported = discarded;
+    }
     while *reported < discarded {
         *reported += 1;
         out.push((
@@ -122,6 +132,9 @@ pub struct ModuleLink<P: Plant = super::DcMotor> {
     /// Arrival time of the frame `recv` returned last.
     last_arrival: Option<Duration>,
     scratch: Vec<Outgoing>,
+    /// What the module sends later than now (a delayed `TIME_SYNC_REPLY`), in time order: it
+    /// takes the line when due, not before, so frames due earlier are not held behind it.
+    later: VecDeque<Outgoing>,
     /// Discarded frames already answered with `FAULT BAD_FRAME`.
     bad_frames: u64,
     /// Silence the module (it goes on running but sends nothing): a module that stops answering.
@@ -141,6 +154,10 @@ impl<P: Plant> ModuleLink<P> {
     pub fn new(module: MockModule<P>, clock: Clock) -> Self {
         let c = module.config();
         let faults = Impairments::new(c.drop_rate, c.corrupt_rate, c.seed);
+        let mut module_dec = Decoder::new();
+        if c.breaks(Break::Crc) {
+            module_dec.skip_crc_check();
+        }
         ModuleLink {
             module,
             clock,
@@ -150,10 +167,11 @@ impl<P: Plant> ModuleLink<P> {
             host_line_free: Duration::ZERO,
             module_line_free: Duration::ZERO,
             host_dec: Decoder::new(),
-            module_dec: Decoder::new(),
+            module_dec,
             host_frames: VecDeque::new(),
             last_arrival: None,
             scratch: Vec::new(),
+            later: VecDeque::new(),
             bad_frames: 0,
             mute: false,
         }
@@ -189,6 +207,7 @@ impl<P: Plant> ModuleLink<P> {
                     &mut self.bad_frames,
                     at,
                     &mut self.scratch,
+                    self.module.config().breaks(Break::BadFrame),
                 );
                 if let Some(f) = f {
                     self.module.handle_at(at, &f, &mut self.scratch);
@@ -198,7 +217,14 @@ impl<P: Plant> ModuleLink<P> {
         self.module.advance_to(now, &mut self.scratch);
         let id = self.module.id();
         let mut buf = [0u8; MAX_WIRE];
-        for (t, m) in self.scratch.drain(..) {
+        for o in self.scratch.drain(..) {
+            let i = self.later.partition_point(|l| l.0 <= o.0);
+            self.later.insert(i, o);
+        }
+        while self.later.front().is_some_and(|o| o.0 <= now) {
+            let Some((t, m)) = self.later.pop_front() else {
+                break;
+            };
             if self.mute {
                 continue;
             }
@@ -251,6 +277,7 @@ impl<P: Plant> Link for ModuleLink<P> {
                 self.to_host.front().map(|x| x.0),
                 self.to_module.front().map(|x| x.0),
                 self.module.next_event(),
+                self.later.front().map(|x| x.0),
             ]
             .into_iter()
             .flatten()
@@ -266,6 +293,17 @@ impl<P: Plant> Link for ModuleLink<P> {
 
     fn arrived_at(&self) -> Option<Duration> {
         self.last_arrival
+    }
+}
+
+impl<P: Plant> crate::link::conformance::RawLink for ModuleLink<P> {
+    fn write_raw(&mut self, bytes: &[u8]) -> Result<()> {
+        let now = self.clock.now();
+        self.pump(now);
+        let arrive = now.max(self.host_line_free) + self.module.config().wire_time(bytes.len());
+        self.host_line_free = arrive;
+        self.to_module.push_back((arrive, bytes.to_vec()));
+        Ok(())
     }
 }
 
@@ -404,6 +442,9 @@ pub fn serve_serial<P: Plant>(
     let c = module.config().clone();
     let mut faults = Impairments::new(c.drop_rate, c.corrupt_rate, c.seed);
     let mut dec = Decoder::new();
+    if c.breaks(Break::Crc) {
+        dec.skip_crc_check();
+    }
     let mut rx = [0u8; 256];
     let mut out = Vec::new();
     let mut stats = ServeStats::default();
@@ -451,7 +492,13 @@ pub fn serve_serial<P: Plant>(
                     let (used, f) = dec.push(rest);
                     rest = &rest[used..];
                     // The frames discarded on the way, in their order with the good one.
-                    bad_frame_faults(&dec, &mut bad_frames, t, &mut out);
+                    bad_frame_faults(
+                        &dec,
+                        &mut bad_frames,
+                        t,
+                        &mut out,
+                        c.breaks(Break::BadFrame),
+                    );
                     let Some(f) = f else { continue };
                     stats.frames_received += 1;
                     if f.module == c.id || f.module == crate::link::BROADCAST {
