@@ -8,6 +8,8 @@
 mod calibrate_cli;
 #[path = "e2e/cli.rs"]
 mod cli;
+#[path = "e2e/damaged_mcap.rs"]
+mod damaged_mcap;
 #[path = "e2e/export_cli.rs"]
 mod export_cli;
 #[path = "e2e/fit_cli.rs"]

@@ -299,11 +299,11 @@ fn decode_error(path: &Path, topic: &str, sequence: u32, reason: String) -> Erro
 /// handing each to `visit`. Stops at the data-end record, at the end of the input, or at the first
 /// record that is cut off or damaged; a chunk is only opened once its CRC checks, so every record
 /// handed out is one the writer completed.
-pub(crate) fn scan<R: Read>(
+pub(crate) fn scan<R: Read, E: From<Error>>(
     path: &Path,
     mut input: R,
-    mut visit: impl FnMut(Record<'_>) -> Result<()>,
-) -> Result<End> {
+    mut visit: impl FnMut(Record<'_>) -> std::result::Result<(), E>,
+) -> std::result::Result<End, E> {
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
             .with_skip_end_magic(true)
@@ -315,12 +315,12 @@ pub(crate) fn scan<R: Read>(
     let mut started = false;
     loop {
         let event = match reader.next_event() {
-            None if !started => return Err(start_error(path, first_bytes, total)),
+            None if !started => return Err(start_error(path, first_bytes, total).into()),
             None => return Ok(End::Unfinished),
             Some(Ok(ev)) => ev,
             Some(Err(e)) => {
                 if !started {
-                    return Err(start_error(path, first_bytes, total));
+                    return Err(start_error(path, first_bytes, total).into());
                 }
                 return Ok(End::Truncated(e.to_string()));
             }
@@ -328,7 +328,7 @@ pub(crate) fn scan<R: Read>(
         match event {
             LinearReadEvent::ReadRequest(n) => {
                 let buf = reader.insert(n);
-                let got = read_some(&mut input, buf).map_err(|e| Error::io(path, e))?;
+                let got = read_some(&mut input, buf).map_err(|e| E::from(Error::io(path, e)))?;
                 total += got as u64;
                 if first_bytes.len() < 8 {
                     let take = (8 - first_bytes.len()).min(got);
@@ -336,13 +336,221 @@ pub(crate) fn scan<R: Read>(
                 }
                 reader.notify_read(got);
             }
-            LinearReadEvent::Record { opcode, data } => match mcap::parse_record(opcode, data) {
+            LinearReadEvent::Record { opcode, data } => match check_lengths(opcode, data)
+                .map_err(|e| format!("record 0x{opcode:02x} damaged: {e}"))
+                .and_then(|()| mcap::parse_record(opcode, data).map_err(|e| e.to_string()))
+            {
                 Ok(Record::Header(_)) => started = true,
                 Ok(Record::DataEnd(_)) => return Ok(End::Finished),
                 Ok(record) => visit(record)?,
-                Err(e) => return Ok(End::Truncated(e.to_string())),
+                Err(e) => return Ok(End::Truncated(e)),
             },
         }
+    }
+}
+
+/// Every record of the MCAP file held in `bytes` (named `path` in errors), as [`for_each`] walks
+/// it: the data section front to back, the records inside chunks included, each record's length
+/// fields checked against its own size before the `mcap` crate parses it. For tools that read
+/// other topics than rig's (`rig export`, the aligned copy `rig analyze` writes).
+pub fn for_each_record<E: From<Error>>(
+    path: &Path,
+    bytes: &[u8],
+    visit: impl FnMut(Record<'_>) -> std::result::Result<(), E>,
+) -> std::result::Result<End, E> {
+    scan(path, bytes, visit)
+}
+
+/// Every message of the MCAP file held in `bytes`, with its channel and schema, in file order
+/// (what `mcap::MessageStream` gives, through [`for_each_record`]'s checks). A message on a
+/// channel the file never defined is an error.
+pub fn for_each_message<E: From<Error>>(
+    path: &Path,
+    bytes: &[u8],
+    mut visit: impl FnMut(mcap::Message<'_>) -> std::result::Result<(), E>,
+) -> std::result::Result<End, E> {
+    use std::sync::Arc;
+    let mut schemas: HashMap<u16, Arc<mcap::Schema<'static>>> = HashMap::new();
+    let mut channels: HashMap<u16, Arc<mcap::Channel<'static>>> = HashMap::new();
+    scan(path, bytes, |record| {
+        match record {
+            Record::Schema { header, data } => {
+                schemas.insert(
+                    header.id,
+                    Arc::new(mcap::Schema {
+                        id: header.id,
+                        name: header.name,
+                        encoding: header.encoding,
+                        data: std::borrow::Cow::Owned(data.into_owned()),
+                    }),
+                );
+            }
+            Record::Channel(c) => {
+                let schema = (c.schema_id != 0)
+                    .then(|| schemas.get(&c.schema_id).cloned())
+                    .flatten();
+                channels.insert(
+                    c.id,
+                    Arc::new(mcap::Channel {
+                        id: c.id,
+                        topic: c.topic,
+                        schema,
+                        message_encoding: c.message_encoding,
+                        metadata: c.metadata,
+                    }),
+                );
+            }
+            Record::Message { header, data } => {
+                let Some(channel) = channels.get(&header.channel_id) else {
+                    return Err(decode_error(
+                        path,
+                        "?",
+                        header.sequence,
+                        format!("unknown channel {}", header.channel_id),
+                    )
+                    .into());
+                };
+                visit(mcap::Message {
+                    channel: channel.clone(),
+                    sequence: header.sequence,
+                    log_time: header.log_time,
+                    publish_time: header.publish_time,
+                    data,
+                })?;
+            }
+            _ => {}
+        }
+        Ok(())
+    })
+}
+
+/// Checks every length field of a record against the record's own size before the `mcap` crate
+/// parses it: the crate reserves a string's or a byte field's stated length before it reads it,
+/// so a damaged length (a few bytes of a cut or corrupted file) would ask for up to 4 GiB, which
+/// a board with strict memory overcommit refuses by aborting the process.
+pub(crate) fn check_lengths(opcode: u8, body: &[u8]) -> std::result::Result<(), String> {
+    struct Cursor<'a>(&'a [u8]);
+    impl Cursor<'_> {
+        fn skip(&mut self, n: u64, what: &str) -> std::result::Result<(), String> {
+            let left = self.0.len() as u64;
+            if n > left {
+                return Err(format!("{what} of {n} bytes, {left} left in the record"));
+            }
+            self.0 = &self.0[n as usize..];
+            Ok(())
+        }
+        fn len32(&mut self, what: &str) -> std::result::Result<u64, String> {
+            let b = self
+                .0
+                .get(..4)
+                .ok_or(format!("{what}: its length is cut off"))?;
+            self.0 = &self.0[4..];
+            Ok(u64::from(u32::from_le_bytes([b[0], b[1], b[2], b[3]])))
+        }
+        fn len64(&mut self, what: &str) -> std::result::Result<u64, String> {
+            let b = self
+                .0
+                .get(..8)
+                .ok_or(format!("{what}: its length is cut off"))?;
+            self.0 = &self.0[8..];
+            let mut a = [0u8; 8];
+            a.copy_from_slice(b);
+            Ok(u64::from_le_bytes(a))
+        }
+        fn string(&mut self, what: &str) -> std::result::Result<(), String> {
+            let n = self.len32(what)?;
+            self.skip(n, what)
+        }
+        /// A u32 byte length and that many bytes (a byte field, an array, a map).
+        fn field32(&mut self, what: &str) -> std::result::Result<(), String> {
+            let n = self.len32(what)?;
+            self.skip(n, what)
+        }
+        /// A map of strings: its byte length, then key and value strings inside it.
+        fn string_map(&mut self, what: &str) -> std::result::Result<(), String> {
+            let n = self.len32(what)?;
+            let start = self.0;
+            self.skip(n, what)?;
+            let mut inner = Cursor(&start[..n as usize]);
+            while !inner.0.is_empty() {
+                inner.string(what)?;
+                inner.string(what)?;
+            }
+            Ok(())
+        }
+    }
+    let mut c = Cursor(body);
+    match opcode {
+        // Header: profile, library.
+        0x01 => {
+            c.string("profile")?;
+            c.string("library")
+        }
+        // Schema: id, name, encoding, data.
+        0x03 => {
+            c.skip(2, "schema id")?;
+            c.string("schema name")?;
+            c.string("schema encoding")?;
+            c.field32("schema data")
+        }
+        // Channel: id, schema id, topic, message encoding, metadata.
+        0x04 => {
+            c.skip(4, "channel ids")?;
+            c.string("topic")?;
+            c.string("message encoding")?;
+            c.string_map("channel metadata")
+        }
+        // Chunk: times, sizes, CRC, compression, records.
+        0x06 => {
+            c.skip(28, "chunk header")?;
+            c.string("compression")?;
+            let n = c.len64("chunk records")?;
+            c.skip(n, "chunk records")
+        }
+        // Message index: channel id, (time, offset) array.
+        0x07 => {
+            c.skip(2, "channel id")?;
+            c.field32("message index")
+        }
+        // Chunk index: times, offset, length, index offsets map, index length, compression.
+        0x08 => {
+            c.skip(32, "chunk index")?;
+            c.field32("message index offsets")?;
+            c.skip(8, "message index length")?;
+            c.string("compression")
+        }
+        // Attachment: times, name, media type, data, CRC.
+        0x09 => {
+            c.skip(16, "attachment times")?;
+            c.string("attachment name")?;
+            c.string("media type")?;
+            let n = c.len64("attachment data")?;
+            c.skip(n, "attachment data")
+        }
+        // Attachment index: offset, length, times, data size, name, media type.
+        0x0A => {
+            c.skip(40, "attachment index")?;
+            c.string("attachment name")?;
+            c.string("media type")
+        }
+        // Statistics: counts and times, then the per-channel counts map.
+        0x0B => {
+            c.skip(46, "statistics")?;
+            c.field32("channel message counts")
+        }
+        // Metadata: name, map.
+        0x0C => {
+            c.string("metadata name")?;
+            c.string_map("metadata")
+        }
+        // Metadata index: offset, length, name.
+        0x0D => {
+            c.skip(16, "metadata index")?;
+            c.string("metadata name")
+        }
+        // Footer, message, summary offset, data end, and records of other opcodes: no
+        // length fields, or none the crate parses.
+        _ => Ok(()),
     }
 }
 

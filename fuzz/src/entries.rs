@@ -128,8 +128,8 @@ pub fn csv_import(data: &[u8]) {
     );
 }
 
-/// A recording as found on disk (cut, corrupted, or not MCAP at all): rig's reader and
-/// `rig recover` take it; whatever recover writes is a finished file rig's reader reads whole.
+/// A recording as found on disk (cut, corrupted, or not MCAP at all): rig's reader, `rig export`
+/// and `rig recover` take it; whatever recover writes is a finished file rig's reader reads whole.
 pub fn mcap_file(data: &[u8]) {
     let Ok(dir) = tempfile::tempdir() else { return };
     let input = dir.path().join("in.mcap");
@@ -138,6 +138,8 @@ pub fn mcap_file(data: &[u8]) {
     }
     let _ = rig_daq::reader::read(&input);
     let _ = rig_daq::recover::is_finished(&input);
+    // `rig export`: every topic as CSV, through the same record checks.
+    let _ = rig_hil::analysis::export::export_csv(&input, &dir.path().join("csv"), None);
     let output = dir.path().join("out.mcap");
     if let Ok(report) = rig_daq::recover::recover(&input, Some(&output)) {
         match rig_daq::reader::read(&report.output) {

@@ -60,10 +60,6 @@ pub fn write_aligned(source: &Path, out: &Path, run: &RunAnalysis, base: TimeBas
         path: source.to_owned(),
         source: source_err,
     })?;
-    let read_err = |e: mcap::McapError| AnalysisError::Recording {
-        path: source.to_owned(),
-        message: e.to_string(),
-    };
     let write_err = |e: mcap::McapError| AnalysisError::Recording {
         path: out.to_owned(),
         message: e.to_string(),
@@ -78,15 +74,25 @@ pub fn write_aligned(source: &Path, out: &Path, run: &RunAnalysis, base: TimeBas
         .library(concat!("rig-hil ", env!("CARGO_PKG_VERSION")))
         .create(BufWriter::new(file))
         .map_err(write_err)?;
-    // Every message as it was, with its channel and schema ids.
-    for message in mcap::MessageStream::new(&bytes).map_err(read_err)? {
-        writer
-            .write(&message.map_err(read_err)?)
-            .map_err(write_err)?;
-    }
+    // Every message as it was, with its channel and schema ids; rig's reader checks each
+    // record's lengths before the crate parses it.
+    let damaged = |end| match end {
+        rig_daq::reader::End::Truncated(reason) => Err(AnalysisError::Recording {
+            path: source.to_owned(),
+            message: format!(
+                "damaged or cut short ({reason}); `rig recover` salvages what is whole"
+            ),
+        }),
+        _ => Ok(()),
+    };
+    damaged(rig_daq::reader::for_each_message(
+        source,
+        &bytes,
+        |message| writer.write(&message).map_err(write_err),
+    )?)?;
     // Metadata and attachments, from the records themselves.
-    for record in mcap::read::LinearReader::new(&bytes).map_err(read_err)? {
-        match record.map_err(read_err)? {
+    rig_daq::reader::for_each_record(source, &bytes, |record| {
+        match record {
             mcap::records::Record::Metadata(m) => writer
                 .write_metadata(&Metadata {
                     name: m.name,
@@ -104,7 +110,8 @@ pub fn write_aligned(source: &Path, out: &Path, run: &RunAnalysis, base: TimeBas
                 .map_err(write_err)?,
             _ => {}
         }
-    }
+        Ok::<(), AnalysisError>(())
+    })?;
     let schema_id = writer
         .add_schema(SAMPLE_SCHEMA_NAME, "ros2msg", SAMPLE_ROS2MSG.as_bytes())
         .map_err(write_err)?;

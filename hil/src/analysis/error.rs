@@ -156,6 +156,9 @@ pub enum AnalysisError {
     /// Energy could not be computed.
     #[error(transparent)]
     Energy(#[from] EnergyError),
+    /// rig's MCAP reader refused a recording (not MCAP, unreadable, a message it cannot place).
+    #[error(transparent)]
+    Reader(#[from] rig_daq::error::Error),
     /// A CSV file is not valid CSV.
     #[error("{origin}:{line}:{column}: {message}{}", column_name(header))]
     CsvSyntax {

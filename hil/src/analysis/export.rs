@@ -55,11 +55,17 @@ pub fn file_name(topic: &str) -> String {
 
 /// The rig's clock epoch of a recording (`clock_epoch_unix_ns` in its `rig` metadata), ns; 0
 /// when it has none, so that `time_s` is then the Unix time of the message.
-fn clock_epoch_ns(bytes: &[u8]) -> u64 {
-    let Ok(reader) = mcap::read::LinearReader::new(bytes) else {
-        return 0;
-    };
-    for record in reader.flatten() {
+fn clock_epoch_ns(path: &Path, bytes: &[u8]) -> u64 {
+    /// Why the walk stopped early: the field was found, or the file could not be read.
+    struct Stop;
+    impl From<rig_daq::error::Error> for Stop {
+        fn from(_: rig_daq::error::Error) -> Self {
+            Stop
+        }
+    }
+    let mut epoch = 0;
+    // The first `rig` metadata record with the field; a file it cannot read has none.
+    let _ = rig_daq::reader::for_each_record(path, bytes, |record| {
         if let Record::Metadata(m) = record {
             if m.name == "rig" {
                 if let Some(ns) = m
@@ -67,12 +73,14 @@ fn clock_epoch_ns(bytes: &[u8]) -> u64 {
                     .get("clock_epoch_unix_ns")
                     .and_then(|v| v.parse().ok())
                 {
-                    return ns;
+                    epoch = ns;
+                    return Err(Stop);
                 }
             }
         }
-    }
-    0
+        Ok(())
+    });
+    epoch
 }
 
 /// A JSON object with its keys in the order they come in the text.
@@ -211,26 +219,17 @@ pub fn export_csv(
         path: mcap_path.to_owned(),
         source,
     })?;
-    let bad = |e: mcap::McapError| AnalysisError::Recording {
-        path: mcap_path.to_owned(),
-        message: e.to_string(),
-    };
     if let Some(wanted) = topics {
-        let summary = mcap::Summary::read(&bytes).map_err(bad)?;
-        let have: Vec<String> = match &summary {
-            Some(s) => s.channels.values().map(|c| c.topic.clone()).collect(),
-            None => {
-                // An unfinished file has no summary: walk its messages for the topics.
-                let mut seen = Vec::new();
-                for m in mcap::MessageStream::new(&bytes).map_err(bad)? {
-                    let topic = &m.map_err(bad)?.channel.topic;
-                    if !seen.contains(topic) {
-                        seen.push(topic.clone());
-                    }
+        // The channels the data section defines (an unfinished file has no summary).
+        let mut have: Vec<String> = Vec::new();
+        rig_daq::reader::for_each_record(mcap_path, &bytes, |record| {
+            if let Record::Channel(c) = record {
+                if !have.contains(&c.topic) {
+                    have.push(c.topic);
                 }
-                seen
             }
-        };
+            Ok::<(), AnalysisError>(())
+        })?;
         if let Some(missing) = wanted.iter().find(|t| !have.contains(t)) {
             let mut have = have;
             have.sort();
@@ -245,15 +244,14 @@ pub fn export_csv(
         path: dir.to_owned(),
         source,
     })?;
-    let epoch_ns = clock_epoch_ns(&bytes);
+    let epoch_ns = clock_epoch_ns(mcap_path, &bytes);
     let mut tables: HashMap<String, Table> = HashMap::new();
     let mut order: Vec<String> = Vec::new();
     let mut skipped: BTreeMap<String, String> = BTreeMap::new();
-    for message in mcap::MessageStream::new(&bytes).map_err(bad)? {
-        let message = message.map_err(bad)?;
+    let end = rig_daq::reader::for_each_message(mcap_path, &bytes, |message| {
         let channel = &message.channel;
         if topics.is_some_and(|t| !t.contains(&channel.topic)) {
-            continue;
+            return Ok(());
         }
         let is_sample = channel
             .schema
@@ -285,7 +283,7 @@ pub fn export_csv(
                 skipped
                     .entry(channel.topic.clone())
                     .or_insert_with(|| other.to_owned());
-                continue;
+                return Ok(());
             }
         };
         let time_s = message.log_time.saturating_sub(epoch_ns) as f64 * 1e-9;
@@ -301,6 +299,15 @@ pub fn export_csv(
             }
         };
         table.row(time_s, &cells)?;
+        Ok::<(), AnalysisError>(())
+    })?;
+    if let rig_daq::reader::End::Truncated(reason) = end {
+        return Err(AnalysisError::Recording {
+            path: mcap_path.to_owned(),
+            message: format!(
+                "damaged or cut short ({reason}); `rig recover` salvages what is whole"
+            ),
+        });
     }
     let mut summary = ExportSummary {
         skipped: skipped.into_iter().collect(),

@@ -1,0 +1,141 @@
+//! Recordings whose length fields are damaged: a few bytes of a cut or corrupted file that say a
+//! string, a byte field or an index is up to 4 GiB long. The `mcap` crate reserves such a length
+//! before it reads it, which a board with strict memory overcommit answers by aborting the
+//! process. rig checks each record's lengths against the record first, so `rig export`,
+//! `rig analyze`'s reader and `rig recover` refuse these files in words; run here under a 500 MB
+//! address-space limit (`ulimit -v`), where the reservation would abort them (signal 6).
+
+use std::path::Path;
+
+use crate::util::rig;
+
+const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+const HUGE: u32 = 0x7FFF_FFF0;
+
+fn record(opcode: u8, body: &[u8]) -> Vec<u8> {
+    let mut r = vec![opcode];
+    r.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    r.extend_from_slice(body);
+    r
+}
+
+fn string(s: &[u8]) -> Vec<u8> {
+    let mut r = (s.len() as u32).to_le_bytes().to_vec();
+    r.extend_from_slice(s);
+    r
+}
+
+/// MAGIC, a header, `records`, a data end, MAGIC.
+fn file(records: &[Vec<u8>]) -> Vec<u8> {
+    let mut f = MAGIC.to_vec();
+    f.extend(record(0x01, &[string(b""), string(b"rig")].concat()));
+    for r in records {
+        f.extend_from_slice(r);
+    }
+    f.extend(record(0x0F, &0u32.to_le_bytes()));
+    f.extend_from_slice(MAGIC);
+    f
+}
+
+/// One file per kind of damaged length, each named for what it holds.
+fn damaged_files() -> Vec<(&'static str, Vec<u8>)> {
+    let huge = HUGE.to_le_bytes();
+    // A channel inside an uncompressed chunk (CRC 0: not checked) whose topic is "2 GiB" long.
+    let channel = record(
+        0x04,
+        &[&[1, 0, 0, 0][..], &huge, b"/wheel/1/current"].concat(),
+    );
+    let chunk = [
+        &0u64.to_le_bytes()[..],
+        &0u64.to_le_bytes(),
+        &(channel.len() as u64).to_le_bytes(),
+        &0u32.to_le_bytes(),
+        &string(b""),
+        &(channel.len() as u64).to_le_bytes(),
+        &channel,
+    ]
+    .concat();
+    vec![
+        (
+            "metadata-name",
+            file(&[record(
+                0x0C,
+                &[&huge[..], &[b'x'; 16], &0u32.to_le_bytes()].concat(),
+            )]),
+        ),
+        (
+            "metadata-map",
+            file(&[record(
+                0x0C,
+                &[&string(b"rig")[..], &huge, &[b'y'; 16]].concat(),
+            )]),
+        ),
+        (
+            "message-index",
+            file(&[record(0x07, &[&[1, 0][..], &huge, &[0; 16]].concat())]),
+        ),
+        (
+            "chunk-compression",
+            file(&[record(
+                0x06,
+                &[&[0u8; 28][..], &huge, b"zstd", &0u64.to_le_bytes()].concat(),
+            )]),
+        ),
+        ("channel-in-chunk", file(&[record(0x06, &chunk)])),
+    ]
+}
+
+/// `rig ARGS` under a 500 MB address-space limit: its exit code and stderr.
+fn rig_limited(args: &[&str]) -> (Option<i32>, String) {
+    let bin = rig().get_program().to_owned();
+    let mut script = String::from("ulimit -v 500000; exec \"$0\"");
+    for i in 0..args.len() {
+        script.push_str(&format!(" \"${}\"", i + 1));
+    }
+    let out = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(script)
+        .arg(bin)
+        .args(args)
+        .env_remove("RIG_LOG")
+        .output()
+        .expect("sh runs");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn path_str(p: &Path) -> &str {
+    p.to_str().expect("a UTF-8 temp path")
+}
+
+#[test]
+fn damaged_length_fields_are_refused_in_words_not_by_aborting() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, bytes) in damaged_files() {
+        let input = dir.path().join(format!("{name}.mcap"));
+        std::fs::write(&input, bytes).unwrap();
+        let csv = dir.path().join(format!("{name}-csv"));
+        let (code, stderr) = rig_limited(&["export", path_str(&input), "--csv", path_str(&csv)]);
+        assert_eq!(code, Some(1), "{name}: rig export: {stderr}");
+        assert!(
+            stderr.contains("damaged") || stderr.contains("exceeds space in record"),
+            "{name}: {stderr}"
+        );
+        let out = dir.path().join(format!("{name}-recovered.mcap"));
+        let (code, stderr) = rig_limited(&["recover", path_str(&input), "-o", path_str(&out)]);
+        assert_eq!(code, Some(1), "{name}: rig recover: {stderr}");
+        assert!(stderr.contains("nothing to salvage"), "{name}: {stderr}");
+        // rig's reader (what `rig analyze` reads through) in this process: the record is
+        // named as damaged, nothing before it is lost.
+        let rec = rig_daq::reader::read(&input).unwrap();
+        let rig_daq::reader::End::Truncated(reason) = &rec.end else {
+            panic!("{name}: {:?}", rec.end)
+        };
+        assert!(
+            reason.contains("damaged") || reason.contains("exceeds"),
+            "{name}: {reason}"
+        );
+    }
+}
