@@ -193,7 +193,7 @@ impl Body {
     ///   in turns (positive work) and counts half its loss when strafing.
     /// - conventional wheel: `s = f·G_i·u` with `f` sideways, `d·f = 0`: no wheel term.
     /// - casters: a force `−C·N_c·tanh(|v|/v_s)·v/|v|` at the origin, power `≤ 0`.
-    #[inline]
+    #[inline(always)]
     pub fn ground_load_into(
         &self,
         kinematics: &Kinematics,
@@ -251,7 +251,7 @@ impl Body {
     }
 
     /// Centripetal and Coriolis wrench `b(u)` of a centre of mass off the origin.
-    #[inline]
+    #[inline(always)]
     pub fn bias_wrench(&self, twist_body: &Twist) -> Twist {
         let (vx, vy, w) = (twist_body.x, twist_body.y, twist_body.z);
         let (cx, cy) = (self.com_body_m.x, self.com_body_m.y);
@@ -263,7 +263,7 @@ impl Body {
     }
 
     /// Rate of change of the twist for a generalised force (body wrench at the origin).
-    #[inline]
+    #[inline(always)]
     pub fn acceleration(&self, generalised_force: &Twist) -> Twist {
         self.acceleration_map * generalised_force
     }

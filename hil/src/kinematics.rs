@@ -178,7 +178,7 @@ impl Kinematics {
 
     /// Inverse kinematics into a caller's buffer (no allocation): wheel speeds, rad/s.
     /// `wheel_speeds_rad_s` must hold [`Self::wheel_count`] values; extra entries are left alone.
-    #[inline]
+    #[inline(always)]
     pub fn inverse_into(&self, twist_body: &Twist, wheel_speeds_rad_s: &mut [Scalar]) {
         for (out, row) in wheel_speeds_rad_s.iter_mut().zip(&self.inverse_rows) {
             *out = row.dot(twist_body);

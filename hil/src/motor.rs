@@ -35,6 +35,8 @@ pub struct Motor {
     conductance: Scalar,
     /// `1 / ω_s`, s/rad.
     inverse_friction_speed: Scalar,
+    /// `1 / η`, the gearbox's factor while the wheel drives the motor.
+    inverse_efficiency: Scalar,
 }
 
 /// What one motor did over a step, at its end.
@@ -65,17 +67,18 @@ impl Motor {
             torque_out: params.torque_constant_nm_per_a * params.gear_ratio,
             conductance: 1.0 / params.resistance_ohm,
             inverse_friction_speed: 1.0 / params.friction_speed_rad_s,
+            inverse_efficiency: 1.0 / params.gear_efficiency,
         }
     }
 
     /// Back-EMF constant referred to the output shaft, V·s/rad.
-    #[inline]
+    #[inline(always)]
     pub fn output_back_emf_v_s_per_rad(&self) -> Scalar {
         self.back_emf_out
     }
 
     /// Gearbox friction at output speed `speed_rad_s`, N·m (positive opposes positive speed).
-    #[inline]
+    #[inline(always)]
     pub fn friction_nm(&self, speed_rad_s: Scalar) -> Scalar {
         let m = &self.params;
         m.coulomb_friction_nm * tanh(speed_rad_s * self.inverse_friction_speed)
@@ -84,7 +87,7 @@ impl Motor {
 
     /// The drive's voltage for a commanded and an actual output speed, V, limited to the supply.
     /// Advances the servo's integrator by one step.
-    #[inline]
+    #[inline(always)]
     fn drive_voltage_v(&mut self, command_rad_s: Scalar, speed_rad_s: Scalar) -> Scalar {
         let supply = self.params.supply_voltage_v;
         let feed_forward = self.output_back_emf_v_s_per_rad() * command_rad_s;
@@ -122,14 +125,14 @@ impl Motor {
 
     /// Advance one step: the drive sets the voltage from the command and the present output
     /// speed, the current follows, and the output torque results.
-    #[inline]
+    #[inline(always)]
     pub fn step(&mut self, command_rad_s: Scalar, speed_rad_s: Scalar) -> MotorOutput {
         let voltage = self.drive_voltage_v(command_rad_s, speed_rad_s);
         self.step_voltage(voltage, speed_rad_s)
     }
 
     /// Advance one step with `voltage` on the winding (an open-loop PWM duty × supply), V.
-    #[inline]
+    #[inline(always)]
     pub fn step_voltage(&mut self, voltage: Scalar, speed_rad_s: Scalar) -> MotorOutput {
         let m = &self.params;
         let steady_a = (voltage - self.back_emf_out * speed_rad_s) * self.conductance;
@@ -151,7 +154,7 @@ impl Motor {
 
     /// Advance one step with the output off: the winding current decays through the driver's
     /// freewheel path and none is drawn from the supply but the electronics' idle current.
-    #[inline]
+    #[inline(always)]
     pub fn step_off(&mut self, speed_rad_s: Scalar) -> MotorOutput {
         self.current_a *= self.decay;
         self.error_integral_rad = 0.0;
@@ -164,14 +167,14 @@ impl Motor {
     }
 
     /// Torque at the output shaft for the present current and speed, N·m.
-    #[inline]
+    #[inline(always)]
     fn output_torque_nm(&self, speed_rad_s: Scalar) -> Scalar {
         let m = &self.params;
         let electromagnetic = self.torque_out * self.current_a;
         let through_gear = if self.current_a * speed_rad_s >= 0.0 {
             electromagnetic * m.gear_efficiency
         } else {
-            electromagnetic / m.gear_efficiency
+            electromagnetic * self.inverse_efficiency
         };
         through_gear - self.friction_nm(speed_rad_s)
     }

@@ -182,9 +182,10 @@ impl Robot {
 fn turned((s, c): (Scalar, Scalar), d: Scalar) -> (Scalar, Scalar) {
     let (sd, cd) = if d.abs() < 0.01 {
         let d2 = d * d;
+        // Products by the reciprocals: a division by a constant is not one for the compiler.
         (
-            d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0))),
-            1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0)),
+            d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0)))),
+            1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0))),
         )
     } else {
         d.sin_cos()
