@@ -45,6 +45,8 @@ pub struct Robot {
     speeds: Vec<Scalar>,
     outputs: Vec<MotorOutput>,
     ground_torques: Vec<Scalar>,
+    /// Each wheel's rolling-resistance torque over the step, N·m.
+    rolling_torques: Vec<Scalar>,
 }
 
 impl Robot {
@@ -72,6 +74,7 @@ impl Robot {
             speeds: vec![0.0; n],
             outputs: vec![MotorOutput::default(); n],
             ground_torques: vec![0.0; n],
+            rolling_torques: vec![0.0; n],
         })
     }
 
@@ -138,6 +141,12 @@ impl Robot {
             &self.speeds,
             &mut self.ground_torques,
         );
+        // The rolling resistance in a loop of its own: its iterations are short and independent,
+        // so the processor overlaps their `tanh`s rather than waiting for each in turn inside
+        // the long iteration below.
+        for (torque, &speed) in self.rolling_torques.iter_mut().zip(&self.speeds) {
+            *torque = self.body.rolling_torque_nm(speed);
+        }
         for i in 0..n {
             let speed = self.speeds[i];
             self.outputs[i] = match drives.get(i).copied().unwrap_or(WheelDrive::Off) {
@@ -148,8 +157,8 @@ impl Robot {
                 }
                 WheelDrive::Off => self.motors[i].step_off(speed),
             };
-            let wheel_torque = self.outputs[i].torque_nm - self.body.rolling_torque_nm(speed)
-                + self.ground_torques[i];
+            let wheel_torque =
+                self.outputs[i].torque_nm - self.rolling_torques[i] + self.ground_torques[i];
             force += self.kinematics.inverse_rows()[i] * wheel_torque;
         }
         force -= self.body.bias_wrench(&self.twist_body);
