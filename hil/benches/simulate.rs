@@ -3,7 +3,8 @@
 //! model hundreds of times).
 //!
 //! Criterion measures one whole square per iteration (throughput in internal steps); a short
-//! plain timing afterwards prints the real-time factor, with real time (1×) as the baseline.
+//! plain timing afterwards prints the real-time factor, with real time (1×) as the baseline, by
+//! the wall clock and by the thread's CPU time (the latter less disturbed by a loaded machine).
 //! A second case drives omni4 along a user path of 1000 timed twists (a long path file), and
 //! prints its factor as a ratio to omni4 on the square (7 moves): near 1 when finding the
 //! set-point does not grow with the number of moves.
@@ -64,6 +65,32 @@ fn real_time_factor(sim: &Simulator, simulated_s: f64, runs: u32) -> (f64, f64) 
     (simulated_s / wall_s, wall_s)
 }
 
+/// This thread's CPU time, s: unlike the wall clock it leaves out the time the run waits for a
+/// core behind other work of this machine (not the time the host takes the virtual CPU away,
+/// nor what a busy sibling core costs).
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant Linux provides.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID) failed");
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// Simulated seconds per second of this thread's CPU time, from the fastest of a few runs.
+fn cpu_time_factor(sim: &Simulator, simulated_s: f64, runs: u32) -> f64 {
+    let cpu_s = (0..runs)
+        .map(|_| {
+            let start = thread_cpu_s();
+            black_box(sim.run().expect("runs"));
+            thread_cpu_s() - start
+        })
+        .fold(f64::INFINITY, f64::min);
+    simulated_s / cpu_s
+}
+
 fn setup(name: &str) -> (Simulator, f64, u64) {
     let params = Params::builtin(name).expect("built-in parameters load");
     let trajectory = Trajectory::square(&params);
@@ -107,8 +134,9 @@ fn bench(c: &mut Criterion) {
     for name in BUILTIN_NAMES {
         let (sim, simulated_s, _) = setup(name);
         let (factor, wall_s) = real_time_factor(&sim, simulated_s, 9);
+        let cpu_factor = cpu_time_factor(&sim, simulated_s, 9);
         let verdict = if factor >= GOAL { "meets" } else { "MISSES" };
-        println!("  {name:<9} {simulated_s:6.2} s simulated in {:8.3} ms: {factor:9.0}x ({verdict} the {GOAL}x goal)", wall_s * 1e3);
+        println!("  {name:<9} {simulated_s:6.2} s simulated in {:8.3} ms: {factor:9.0}x ({verdict} the {GOAL}x goal); by CPU time {cpu_factor:6.0}x", wall_s * 1e3);
     }
     let (square, square_s, _) = setup("omni4");
     let (square_factor, _) = real_time_factor(&square, square_s, 5);
