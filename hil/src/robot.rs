@@ -191,7 +191,7 @@ impl Robot {
 fn turned((s, c): (Scalar, Scalar), d: Scalar) -> (Scalar, Scalar) {
     let (sd, cd) = if d.abs() < 0.01 {
         let d2 = d * d;
-        // Products by the reciprocals: a division by a constant is not one for the compiler.
+        // Products by the reciprocals: the compiler keeps a division by a constant a division.
         (
             d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0)))),
             1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0))),
