@@ -32,14 +32,17 @@ pub struct Body {
     caster_load_n: Scalar,
     caster_coefficient: Scalar,
     slip_speed_m_s: Scalar,
-    /// `C_rr · N · r`: the rolling torque at full slip, N·m.
-    rolling_torque_full_nm: Scalar,
+    /// `C_rr · Nᵢ · r` per wheel: its rolling torque at full slip, N·m (`Nᵢ` its share of the
+    /// weight, [`Params::wheel_normal_loads_n`]).
+    rolling_torque_full_nm: Vec<Scalar>,
     /// `r / v_s`: wheel speed (rad/s) to the rolling friction's tanh argument.
     rolling_scale_s: Scalar,
     /// `1 / v_s`, s/m.
     inverse_slip_s_m: Scalar,
     /// Per wheel with ground friction, what the step needs of it, worked out once.
     contacts: Vec<Contact>,
+    /// Each wheel's static normal load, N.
+    wheel_loads_n: Vec<Scalar>,
 }
 
 /// One wheel's ground contact, its constants precomputed (a wheel without friction has none).
@@ -51,7 +54,7 @@ struct Contact {
     position_m: Vector2<Scalar>,
     /// Free (sliding or rolling) direction.
     free: Vector2<Scalar>,
-    /// `μ · N` (scrub) or `c_roller · N` (rollers), N.
+    /// `μ · Nᵢ` (scrub) or `c_roller · Nᵢ` (rollers), N, with this wheel's normal load.
     full_n: Scalar,
     /// `r · (d·f)`: the wheel speed's share of the slip, m/rad (0 for conventional wheels).
     drive_share_m: Scalar,
@@ -121,7 +124,9 @@ impl Body {
         };
         let g = &params.ground;
         let weight_n = mass_kg * g.gravity_m_s2;
-        let wheel_load_n = params.wheel_normal_load_n();
+        // Per-wheel loads from the centre of mass, fixed for the run: the step only reads the
+        // products below.
+        let wheel_loads_n = params.wheel_normal_loads_n()?;
         let radius_m = params.wheel.radius_m;
         let contacts = kinematics
             .wheels()
@@ -139,7 +144,7 @@ impl Body {
                     wheel: i,
                     position_m: wheel.position_body_m,
                     free: wheel.free_body,
-                    full_n: coefficient * wheel_load_n,
+                    full_n: coefficient * wheel_loads_n[i],
                     drive_share_m: radius_m * drive_share,
                 })
             })
@@ -151,10 +156,14 @@ impl Body {
             caster_load_n: weight_n * b.caster_load_fraction,
             caster_coefficient: g.caster_rolling_resistance_coefficient,
             slip_speed_m_s: g.slip_speed_m_s,
-            rolling_torque_full_nm: g.rolling_resistance_coefficient * wheel_load_n * radius_m,
+            rolling_torque_full_nm: wheel_loads_n
+                .iter()
+                .map(|load_n| g.rolling_resistance_coefficient * load_n * radius_m)
+                .collect(),
             rolling_scale_s: radius_m / g.slip_speed_m_s,
             inverse_slip_s_m: 1.0 / g.slip_speed_m_s,
             contacts,
+            wheel_loads_n,
         })
     }
 
@@ -163,15 +172,26 @@ impl Body {
         self.mass_kg
     }
 
+    /// Each wheel's static normal load, N, in wheel order (from the centre of mass,
+    /// [`Params::wheel_normal_loads_n`]).
+    pub fn wheel_loads_n(&self) -> &[Scalar] {
+        &self.wheel_loads_n
+    }
+
     /// Centre of mass of body and payload, body frame, m.
     pub fn com_body_m(&self) -> Vector2<Scalar> {
         self.com_body_m
     }
 
-    /// Rolling-resistance torque on a wheel turning at `speed_rad_s`, N·m (opposes the speed).
+    /// Rolling-resistance torque on wheel `wheel` (index) turning at `speed_rad_s`, N·m
+    /// (opposes the speed; 0 for an index past the last wheel).
     #[inline]
-    pub fn rolling_torque_nm(&self, speed_rad_s: Scalar) -> Scalar {
-        self.rolling_torque_full_nm * tanh(speed_rad_s * self.rolling_scale_s)
+    pub fn rolling_torque_nm(&self, wheel: usize, speed_rad_s: Scalar) -> Scalar {
+        self.rolling_torque_full_nm
+            .get(wheel)
+            .copied()
+            .unwrap_or(0.0)
+            * tanh(speed_rad_s * self.rolling_scale_s)
     }
 
     /// Ground loads for body twist `u` and wheel speeds `ω`: returns the wrench on the body at
@@ -363,7 +383,8 @@ mod tests {
             + torques
                 .iter()
                 .zip(speeds)
-                .map(|(t, w)| (t - b.rolling_torque_nm(*w)) * w)
+                .enumerate()
+                .map(|(i, (t, w))| (t - b.rolling_torque_nm(i, *w)) * w)
                 .sum::<f64>()
     }
 
@@ -383,7 +404,11 @@ mod tests {
                 prop_assert!(power <= 1e-12, "{name}: {power} W at {twist:?}, {speeds:?}");
                 if follow {
                     // The generalised force on u alone has the same power when ω = J·u.
-                    let rolling: f64 = speeds.iter().map(|w| b.rolling_torque_nm(*w) * w).sum();
+                    let rolling: f64 = speeds
+                        .iter()
+                        .enumerate()
+                        .map(|(i, w)| b.rolling_torque_nm(i, *w) * w)
+                        .sum();
                     let via_u = b.ground_wrench(&k, &twist).dot(&twist) - rolling;
                     prop_assert!((via_u - power).abs() < 1e-9 * (1.0 + power.abs()));
                 }

@@ -94,6 +94,19 @@ pub enum HilError {
         /// Why the rank is what it is.
         why: String,
     },
+    /// The wheels cannot carry the centre of mass where it is: a wheel's share of the weight
+    /// would be negative (the base would tip or lift that wheel).
+    #[error("{configuration}: the centre of mass (body and payload) at x = {com_x_m} m, y = {com_y_m} m is outside the wheels' support: {why}")]
+    CentreOfMassOutsideSupport {
+        /// Configuration name.
+        configuration: String,
+        /// Centre of mass, body x, m.
+        com_x_m: f64,
+        /// Centre of mass, body y, m.
+        com_y_m: f64,
+        /// Which wheel would lift, and its load.
+        why: String,
+    },
     /// A conventional wheel of a differential configuration does not point along x.
     #[error("{configuration}: conventional wheel {wheel} drives at {angle_deg}°; differential configurations need 0° or 180°")]
     WheelNotAlongX {

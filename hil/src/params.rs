@@ -6,6 +6,7 @@
 
 use std::path::Path;
 
+use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::{HilError, Result, Scalar};
@@ -323,10 +324,116 @@ impl Params {
         self.motor.torque_constant_nm_per_a * self.motor.gear_ratio * self.motor.gear_efficiency
     }
 
-    /// Normal load on each wheel, N: the weight not on casters, shared equally.
+    /// Each wheel's equal share of the weight not on casters, N: what
+    /// [`Self::wheel_normal_loads_n`] gives every wheel when the centre of mass is at the wheels'
+    /// centroid.
     pub fn wheel_normal_load_n(&self) -> Scalar {
         let weight_n = self.total_mass_kg() * self.ground.gravity_m_s2;
         weight_n * (1.0 - self.body.caster_load_fraction) / self.wheels.len() as Scalar
+    }
+
+    /// Centre of mass of body and payload together, body frame, m.
+    pub fn com_m(&self) -> (Scalar, Scalar) {
+        let (b, p) = (&self.body, &self.payload);
+        let m = b.mass_kg + p.mass_kg;
+        (
+            (b.com_x_m * b.mass_kg + p.x_m * p.mass_kg) / m,
+            (b.com_y_m * b.mass_kg + p.y_m * p.mass_kg) / m,
+        )
+    }
+
+    /// Static normal load on each wheel, N, in wheel order, from where the centre of mass
+    /// (body and payload) is.
+    ///
+    /// The wheels carry the weight not on casters, `W = m·g·(1 − caster_load_fraction)`, and
+    /// balance its moment about the centre of mass: `Σ Nᵢ = W`, `Σ Nᵢ·(pᵢ − c) = 0`. Three
+    /// wheels not on one line determine the loads (the centre of mass's barycentric
+    /// coordinates in their triangle times `W`). Four are statically indeterminate; of the
+    /// distributions that balance, this is the least-norm one, `N = Aᵀ(AAᵀ)⁻¹b` with
+    /// `A`'s rows `1, xᵢ, yᵢ`, which is also a rigid plate on wheels of equal vertical
+    /// stiffness (its loads are affine in the wheel positions). With the centre of mass at the
+    /// wheels' centroid every wheel carries `W/n`, as [`Self::wheel_normal_load_n`].
+    ///
+    /// Wheels on one line (`diff2`'s axle) balance only the moment about that line; the
+    /// offset across it is the casters' (their share stays `caster_load_fraction`, their
+    /// contact at the origin), and without casters such a base is refused unless the centre
+    /// of mass is on the line.
+    ///
+    /// Refused, naming the wheel, when a load would be negative: the centre of mass is outside
+    /// the support triangle (three wheels) or, on four, outside the region where the rigid
+    /// plate keeps every wheel down (on a rectangle the diamond joining its sides' midpoints).
+    pub fn wheel_normal_loads_n(&self) -> Result<Vec<Scalar>> {
+        let weight_n = self.total_mass_kg()
+            * self.ground.gravity_m_s2
+            * (1.0 - self.body.caster_load_fraction);
+        let n = self.wheels.len();
+        let equal_n = weight_n / n as Scalar;
+        let (cx, cy) = self.com_m();
+        let row = |w: &WheelMount| Vector3::new(1.0, w.x_m, w.y_m);
+        let gram = self
+            .wheels
+            .iter()
+            .fold(Matrix3::zeros(), |acc, w| acc + row(w) * row(w).transpose());
+        // Start from the equal shares (in the row space of A, so the result is still the
+        // least-norm one) and correct for what they leave unbalanced: zero at the centroid.
+        let (sum_x, sum_y) = self
+            .wheels
+            .iter()
+            .fold((0.0, 0.0), |(sx, sy), w| (sx + w.x_m, sy + w.y_m));
+        let unbalanced = Vector3::new(
+            0.0,
+            weight_n * cx - equal_n * sum_x,
+            weight_n * cy - equal_n * sum_y,
+        );
+        let refuse = |why: String| HilError::CentreOfMassOutsideSupport {
+            configuration: self.name.clone(),
+            com_x_m: cx,
+            com_y_m: cy,
+            why,
+        };
+        let tolerance = 1e-12 * gram.trace();
+        let gram_pinv = gram.pseudo_inverse(tolerance).map_err(|e| {
+            refuse(format!(
+                "the wheel positions give no load distribution ({e})"
+            ))
+        })?;
+        let correction = gram_pinv * unbalanced;
+        let loads: Vec<Scalar> = self
+            .wheels
+            .iter()
+            .map(|w| equal_n + row(w).dot(&correction))
+            .collect();
+        // What the wheels could not balance (only when they stand on one line).
+        let (mut moment_x, mut moment_y) = (-weight_n * cx, -weight_n * cy);
+        for (w, load) in self.wheels.iter().zip(&loads) {
+            moment_x += load * w.x_m;
+            moment_y += load * w.y_m;
+        }
+        let reach = self
+            .wheels
+            .iter()
+            .map(|w| w.x_m.hypot(w.y_m))
+            .fold(1e-3, Scalar::max);
+        if self.body.caster_load_fraction == 0.0
+            && moment_x.hypot(moment_y) > 1e-9 * weight_n * reach
+        {
+            return Err(refuse(format!(
+                "the wheels stand on one line and no caster carries the moment of {:.3} N·m off it",
+                moment_x.hypot(moment_y)
+            )));
+        }
+        if let Some((w, load)) = self
+            .wheels
+            .iter()
+            .zip(&loads)
+            .find(|(_, load)| **load < 0.0 || !load.is_finite())
+        {
+            return Err(refuse(format!(
+                "wheel {} would carry {load:.3} N of the {weight_n:.3} N on the wheels (it would lift)",
+                w.name
+            )));
+        }
+        Ok(loads)
     }
 
     fn validate(&self, origin: &Path) -> Result<()> {
@@ -530,6 +637,8 @@ impl Params {
             whole,
             "must be a whole number (>= 1) of steps",
         )?;
+        // The wheels must be able to carry the centre of mass where the file puts it.
+        self.wheel_normal_loads_n()?;
         Ok(())
     }
 

@@ -148,7 +148,7 @@ impl Robot {
                 }
                 WheelDrive::Off => self.motors[i].step_off(speed),
             };
-            let wheel_torque = self.outputs[i].torque_nm - self.body.rolling_torque_nm(speed)
+            let wheel_torque = self.outputs[i].torque_nm - self.body.rolling_torque_nm(i, speed)
                 + self.ground_torques[i];
             force += self.kinematics.inverse_rows()[i] * wheel_torque;
         }

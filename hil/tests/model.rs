@@ -289,7 +289,7 @@ fn a_user_path_file_is_loaded_and_driven() {
 }
 
 #[test]
-fn an_off_centre_payload_loads_the_near_wheel_while_accelerating() {
+fn an_off_centre_payload_loads_the_near_wheel() {
     // Payload of 1 kg 0.1 m to the left: accelerating it at a needs a yaw moment m·y·a that the
     // wheels (±0.15 m) supply as a force difference m·y·a/0.15 = 0.267 N, i.e. a current
     // difference of 0.267 N · r / (N·kₜ·η) = 9.2 mA, left (M1) above right, during the ramp.
@@ -303,11 +303,26 @@ fn an_off_centre_payload_loads_the_near_wheel_while_accelerating() {
         .unwrap();
     let ramp = series.time_s.iter().position(|t| *t >= 0.75).unwrap(); // mid ramp-up
     let (left, right) = (&series.wheels[0].current_a, &series.wheels[1].current_a);
-    let expected_a = 1.0 * 0.1 * p.trajectory.acceleration_m_s2 / 0.15 * p.wheel.radius_m
+    let inertial_a = 1.0 * 0.1 * p.trajectory.acceleration_m_s2 / 0.15 * p.wheel.radius_m
         / p.output_torque_constant_nm_per_a();
+    // The payload's weight also sits nearer the left wheel: its extra rolling resistance
+    // C_rr·(N_L − N_R)·r (at 0.1 m/s, tanh(5) of it) is 3.1 mA more.
+    let loads = p.wheel_normal_loads_n().unwrap();
+    let rolling_a = p.ground.rolling_resistance_coefficient
+        * (loads[0] - loads[1])
+        * p.wheel.radius_m
+        * (0.1f64 / p.ground.slip_speed_m_s).tanh()
+        / p.output_torque_constant_nm_per_a();
+    assert!(rolling_a > 0.003 && rolling_a < 0.0033, "{rolling_a}");
+    let expected_a = inertial_a + rolling_a;
     assert_relative_eq!(left[ramp] - right[ramp], expected_a, max_relative = 0.05);
+    // At 0.2 m/s, the ramp over, only the rolling resistance's difference is left.
     let last = series.len() - 1;
-    assert_relative_eq!(left[last], right[last], max_relative = 1e-3);
+    assert_relative_eq!(
+        left[last] - right[last],
+        rolling_a / (0.1f64 / p.ground.slip_speed_m_s).tanh(),
+        max_relative = 0.02
+    );
     // And the robot still drives straight (the servos hold both wheel speeds).
     assert!(series.pose_world[last].z.abs() < 1e-3);
 }
