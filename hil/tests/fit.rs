@@ -193,10 +193,12 @@ fn every_source_row_has_a_model_figure() {
 }
 
 /// The rows the shipped model cannot reach, and why (docs/model.md, "Against the source"):
-/// rig's symmetric wheels share each load equally, so where the source's figures differ between
-/// wheels whose speeds rig's kinematics make equal (omni4's straight and sideways wheels, the
-/// mecanum's two reversing wheels) or whose speed changes are small (omni3's wheel 3), no
-/// parameter set reaches both.
+/// where the source's figures differ between wheels whose speeds rig's kinematics make equal
+/// (omni4's straight and sideways wheels, the mecanum's two reversing wheels) or whose speed
+/// changes are small (omni3's wheels 1 and 3), no parameter set reaches both. Loads that follow
+/// an off-centre mass do not help: the wheels follow the body, so they reach the currents only
+/// through the net ground wrench, and `rig fit` refuses the centre of mass as unconstrained by
+/// these targets on omni3, omni4 and mecanum4 (the shipped files keep it at the centre).
 const KNOWN_MISSES: [(&str, &str, &str); 10] = [
     ("omni3", "sideways, wheel 1", "peak"),
     ("omni3", "sideways, wheel 3", "peak"),
@@ -236,6 +238,31 @@ fn the_fitted_configurations_meet_the_source_table_but_for_the_listed_rows() {
         .iter()
         .filter(|f| f.configuration.starts_with("diff"))
         .all(|f| f.within()));
+}
+
+#[test]
+fn the_source_table_does_not_constrain_mecanum4s_centre_of_mass() {
+    // docs/model.md, "Against the source": within 40 % of the half wheelbase the centre of mass
+    // moves no figure of the table by more than 0.045 A, and the fit says so by name.
+    let targets = TargetFile::from_file(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("targets/source-simulated.toml"),
+    )
+    .unwrap();
+    let free: Vec<_> = [
+        "motor.idle_current_a",
+        "ground.roller_friction_coefficient",
+        "trajectory.acceleration_m_s2",
+        "body.com_x_m=-0.04:0.04",
+        "body.com_y_m=-0.06:0.06",
+    ]
+    .iter()
+    .map(|n| FreeParameter::parse(n).unwrap())
+    .collect();
+    let err = fit::fit(&Params::builtin("mecanum4").unwrap(), &targets, &free).unwrap_err();
+    match err {
+        HilError::IllPosed { parameter, .. } => assert!(parameter.starts_with("body.com_")),
+        other => panic!("expected IllPosed, got {other}"),
+    }
 }
 
 /// The mock rig of diff4 with frame loss on every module.

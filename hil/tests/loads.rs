@@ -6,7 +6,7 @@ use rig_hil::dynamics::Body;
 use rig_hil::fit::{self, Target, TargetFile};
 use rig_hil::lockstep::MoveKind;
 use rig_hil::params::BUILTIN_NAMES;
-use rig_hil::{HilError, Kinematics, Params};
+use rig_hil::{HilError, Kinematics, Params, Simulator, Trajectory};
 
 /// The weight the wheels carry (all of it but the casters' share), N.
 fn wheel_weight_n(p: &Params) -> f64 {
@@ -249,4 +249,41 @@ fn on_omni4_only_a_sideways_centre_of_mass_splits_the_straight_currents_left_fro
         at_centre[0],
         max_relative = 1e-3
     );
+}
+
+#[test]
+fn on_four_wheels_the_loads_cannot_reach_the_currents_internal_mode() {
+    // ω = J·u and every servo's voltage is linear in its own speed error Jᵢ·(u_cmd − u) (and
+    // its integral), so the winding currents stay in J's column space, whatever each wheel's
+    // friction: the combination orthogonal to it is zero at every tick, omni4's
+    // i1 − i2 − i3 + i4 and mecanum4's i1 + i2 − i3 − i4. The loads reach the currents only
+    // through the net ground wrench on the body (three numbers for four wheels), which is why
+    // an off-centre mass barely separates wheels that rig's kinematics make alike.
+    for (name, mode) in [
+        ("omni4", [1.0, -1.0, -1.0, 1.0]),
+        ("mecanum4", [1.0, 1.0, -1.0, -1.0]),
+    ] {
+        let p = with_com(name, 0.03, -0.02);
+        let loads = p.wheel_normal_loads_n().unwrap();
+        let spread = loads.iter().cloned().fold(f64::MIN, f64::max)
+            / loads.iter().cloned().fold(f64::MAX, f64::min);
+        assert!(spread > 1.4, "{name}: loads {loads:?}");
+        let series = Simulator::new(&p, &Trajectory::square(&p))
+            .unwrap()
+            .run()
+            .unwrap();
+        let mut largest_a: f64 = 0.0;
+        let mut internal_a: f64 = 0.0;
+        for t in 0..series.len() {
+            let currents: Vec<f64> = series.wheels.iter().map(|w| w.motor_current_a[t]).collect();
+            largest_a = largest_a.max(currents[0].abs());
+            let m: f64 = currents.iter().zip(mode).map(|(i, s)| i * s).sum();
+            internal_a = internal_a.max(m.abs());
+        }
+        assert!(largest_a > 1.0, "{name}: {largest_a} A");
+        assert!(
+            internal_a < 1e-9,
+            "{name}: internal mode up to {internal_a} A"
+        );
+    }
 }
