@@ -325,7 +325,22 @@ fn a_dynamixel_gets_velocity_from_duty_and_reports_present_current() {
     let clock = Clock::virtual_clock();
     let (chain, host) = MockChain::start(vec![ServoConfig::mx64(4)], clock.clone()).unwrap();
     let bus = Bus::new(host, clock.clone()).with_timeout(Duration::from_secs(2));
-    let mut source = DynamixelSource::open("rear_right", 4, bus, 4, CAL, clock.clone()).unwrap();
+    // The mock chain answers from its own thread on the machine's time: 500 ms of slack, not
+    // the 5 ms a run gets, so a loaded machine cannot fail the test.
+    let servo = rig_daq::source::ChainServo {
+        name: "rear_right".into(),
+        id: 4,
+        wheel: 4,
+        calibration: CAL,
+    };
+    let options = rig_daq::source::ChainOptions {
+        response_slack: Duration::from_millis(500),
+        ..rig_daq::source::ChainOptions::default()
+    };
+    let mut source = DynamixelSource::open_chain(bus, vec![servo], clock.clone(), options)
+        .unwrap()
+        .pop()
+        .unwrap();
     // Velocity mode, torque on.
     assert_eq!(chain.table(4, ct::OPERATING_MODE), Some(1));
     assert_eq!(chain.table(4, ct::TORQUE_ENABLE), Some(1));

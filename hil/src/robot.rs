@@ -144,7 +144,12 @@ impl Robot {
         // The rolling resistance in a loop of its own: its iterations are short and independent,
         // so the processor overlaps their `tanh`s rather than waiting for each in turn inside
         // the long iteration below.
-        for (i, (torque, &speed)) in self.rolling_torques.iter_mut().zip(&self.speeds).enumerate() {
+        for (i, (torque, &speed)) in self
+            .rolling_torques
+            .iter_mut()
+            .zip(&self.speeds)
+            .enumerate()
+        {
             *torque = self.body.rolling_torque_nm(i, speed);
         }
         for i in 0..n {

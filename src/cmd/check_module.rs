@@ -46,12 +46,13 @@ pub struct Args {
         long = "break",
         value_name = "BREAK",
         value_delimiter = ',',
-        requires = "mock"
+        requires = "mock",
+        conflicts_with = "port"
     )]
     pub breaks: Vec<Break>,
     /// With --mock: the mock's first sample seq (65400 brings the 16-bit wrap within the
     /// budget).
-    #[arg(long, default_value_t = 0, requires = "mock")]
+    #[arg(long, default_value_t = 0, requires = "mock", conflicts_with = "port")]
     pub first_seq: u16,
     /// Longest stream the seq-wrap check may run (it needs 65536 samples from seq 0: 328 s at
     /// 5 ms); a wrap further away is skipped, saying how long it would take.
@@ -205,6 +206,8 @@ mod tests {
         assert!(Cli::try_parse_from(["x"]).is_err(), "a port or --mock");
         assert!(Cli::try_parse_from(["x", "/dev/x", "--mock"]).is_err());
         assert!(Cli::try_parse_from(["x", "/dev/x", "--break", "crc"]).is_err());
+        assert!(Cli::try_parse_from(["x", "/dev/x", "--first-seq", "9"]).is_err());
+        assert!(Cli::try_parse_from(["x", "/dev/x"]).is_ok());
         let bad = Cli::try_parse_from(["x", "--mock", "--break", "nope"]).unwrap_err();
         assert!(
             bad.to_string().contains("one of watchdog, bad-frame"),
