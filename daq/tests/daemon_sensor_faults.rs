@@ -165,6 +165,32 @@ fn an_ads1115_nacking_a_burst_of_transactions_loses_those_ticks_counted_and_reco
     assert_eq!(missing_ticks(&currents(&rec, 2), 400), Vec::<u64>::new());
 }
 
+/// An INA219 at 0x40 on a mock bus, a 0.1 Ω shunt carrying `current_a` at 12 V, read as wheel 2
+/// through rig's driver calibrated for 3.2 A: the clock, the bus, the source and the calibration
+/// register the driver wrote.
+fn ina219_on_mock_bus(current_a: Signal) -> (Clock, MockBus, Ina219Source<MockBus>, u16) {
+    let clock = Clock::virtual_clock();
+    let bus = MockBus::new();
+    let chip = MockIna219::new(clock.clone())
+        .with_current(current_a, 0.1)
+        .with_bus_voltage(Signal::constant(12.0));
+    bus.attach(0x40, chip).unwrap();
+    let ina = Ina219::new(bus.clone(), 0x40, 0.1, 3.2).unwrap();
+    let written = ina.calibration_bits();
+    let source = Ina219Source::new("ina219-2", ina, 2, Calibration::IDENTITY, clock.clone());
+    (clock, bus, source, written)
+}
+
+/// Tick `index` of a punctual 5 ms loop.
+fn tick(index: u64) -> rig_daq::scheduler::Tick {
+    rig_daq::scheduler::Tick {
+        index,
+        deadline: ms(5 * (index + 1)),
+        lateness: Duration::ZERO,
+        missed_before: 0,
+    }
+}
+
 /// An INA219 whose current register overflows sets OVF (bit 0 of its bus voltage register).
 /// rig's calibration makes that unreachable from the current alone (the current LSB is rounded
 /// up, so the shunt ADC saturates first: 0.1 Ω at 3.2 A gives a 100 µA LSB, full scale 32 000
@@ -173,24 +199,9 @@ fn an_ads1115_nacking_a_burst_of_transactions_loses_those_ticks_counted_and_reco
 #[test]
 fn an_ina219_overflow_is_refused_not_recorded_as_a_current() {
     use embedded_hal::i2c::I2c;
-    use rig_daq::scheduler::Tick;
     use rig_daq::source::{Source, SourceError};
 
-    let clock = Clock::virtual_clock();
-    let bus = MockBus::new();
-    let chip = MockIna219::new(clock.clone())
-        .with_current(Signal::constant(1.5), 0.1)
-        .with_bus_voltage(Signal::constant(12.0));
-    bus.attach(0x40, chip).unwrap();
-    let ina = Ina219::new(bus.clone(), 0x40, 0.1, 3.2).unwrap();
-    let written = ina.calibration_bits();
-    let mut source = Ina219Source::new("ina219-2", ina, 2, Calibration::IDENTITY, clock.clone());
-    let tick = |index: u64| Tick {
-        index,
-        deadline: ms(5 * (index + 1)),
-        lateness: Duration::ZERO,
-        missed_before: 0,
-    };
+    let (clock, bus, mut source, written) = ina219_on_mock_bus(Signal::constant(1.5));
     let mut out = Vec::new();
     clock.advance(ms(5));
     source.poll(&tick(0), &mut out).unwrap();
@@ -218,25 +229,11 @@ fn an_ina219_overflow_is_refused_not_recorded_as_a_current() {
 /// saturated, and reads again once the current is back in range.
 #[test]
 fn a_saturated_ina219_shunt_is_refused_not_recorded_as_its_full_scale() {
-    use rig_daq::scheduler::Tick;
     use rig_daq::source::{Source, SourceError};
 
-    let clock = Clock::virtual_clock();
-    let bus = MockBus::new();
     // 3.0 A for 10 ms, then 4.5 A (beyond the range) for 10 ms, then 3.0 A again.
     let current = Signal::steps(3.0, vec![(ms(10), 4.5), (ms(20), 3.0)]);
-    let chip = MockIna219::new(clock.clone())
-        .with_current(current, 0.1)
-        .with_bus_voltage(Signal::constant(12.0));
-    bus.attach(0x40, chip).unwrap();
-    let ina = Ina219::new(bus.clone(), 0x40, 0.1, 3.2).unwrap();
-    let mut source = Ina219Source::new("ina219-2", ina, 2, Calibration::IDENTITY, clock.clone());
-    let tick = |index: u64| Tick {
-        index,
-        deadline: ms(5 * (index + 1)),
-        lateness: Duration::ZERO,
-        missed_before: 0,
-    };
+    let (clock, _bus, mut source, _) = ina219_on_mock_bus(current);
     let mut got = Vec::new();
     for k in 0..6 {
         clock.advance(ms(5));
@@ -266,23 +263,9 @@ fn a_saturated_ina219_shunt_is_refused_not_recorded_as_its_full_scale() {
 #[test]
 fn an_ina219_that_lost_its_calibration_is_recalibrated_and_the_zero_refused() {
     use embedded_hal::i2c::I2c;
-    use rig_daq::scheduler::Tick;
     use rig_daq::source::Source;
 
-    let clock = Clock::virtual_clock();
-    let bus = MockBus::new();
-    let chip = MockIna219::new(clock.clone())
-        .with_current(Signal::constant(1.25), 0.1)
-        .with_bus_voltage(Signal::constant(12.0));
-    bus.attach(0x40, chip).unwrap();
-    let ina = Ina219::new(bus.clone(), 0x40, 0.1, 3.2).unwrap();
-    let mut source = Ina219Source::new("ina219-2", ina, 2, Calibration::IDENTITY, clock.clone());
-    let tick = |index: u64| Tick {
-        index,
-        deadline: ms(5 * (index + 1)),
-        lateness: Duration::ZERO,
-        missed_before: 0,
-    };
+    let (clock, bus, mut source, _) = ina219_on_mock_bus(Signal::constant(1.25));
     let mut poll = |k: u64| {
         clock.advance(ms(5));
         let mut out = Vec::new();

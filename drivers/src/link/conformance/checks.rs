@@ -213,6 +213,17 @@ fn unexpected(frames: &[Frame], keep: impl Fn(&Frame) -> bool) -> Vec<Frame> {
     frames.iter().filter(|f| !keep(f)).copied().collect()
 }
 
+/// Whether `f` is a `FAULT BAD_FRAME`.
+fn is_bad_frame(f: &Frame) -> bool {
+    matches!(
+        f.message,
+        Message::Fault {
+            code: FaultCode::BadFrame,
+            ..
+        }
+    )
+}
+
 /// The identity, or a failure saying the identify check must pass first.
 fn identity(s: &Session<'_>) -> Step<Identity> {
     match s.identity {
@@ -417,15 +428,7 @@ fn crc_bad(s: &mut Session<'_>) -> Step<Verdict> {
         );
     }
     let counted = bad_frames_counted(&seen, 1, before, "a bad CRC")?;
-    let extra = unexpected(&seen, |f| {
-        matches!(
-            f.message,
-            Message::Fault {
-                code: FaultCode::BadFrame,
-                ..
-            }
-        )
-    });
+    let extra = unexpected(&seen, is_bad_frame);
     if !extra.is_empty() {
         return fail("only the BAD_FRAME", show_all(&extra));
     }
@@ -452,15 +455,7 @@ fn bad_frame_kinds(s: &mut Session<'_>) -> Step<Verdict> {
         before,
         "a COBS error, a runt, version 2 and a length mismatch",
     )?;
-    let extra = unexpected(&seen, |f| {
-        matches!(
-            f.message,
-            Message::Fault {
-                code: FaultCode::BadFrame,
-                ..
-            }
-        )
-    });
+    let extra = unexpected(&seen, is_bad_frame);
     if !extra.is_empty() {
         return fail("only the four BAD_FRAMEs", show_all(&extra));
     }
