@@ -10,7 +10,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -193,8 +193,18 @@ fn currents(rec: &Recording, wheel: u8) -> Vec<&Sample> {
         .collect()
 }
 
+/// One real-time recording of this file at a time: each runs a tick thread and module processes
+/// on the machine's clock, and the drift test reads microseconds of arrival time, which the
+/// others' threads (on 2 cores, beside the rest of the suite) would skew.
+fn alone() -> MutexGuard<'static, ()> {
+    static ONE: Mutex<()> = Mutex::new(());
+    // A failed test poisons the lock; the next still runs alone.
+    ONE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 #[test]
 fn a_module_that_vanishes_does_not_stall_the_tick_and_the_summary_agrees_with_the_file() {
+    let _alone = alone();
     let dir = tempfile::tempdir().unwrap();
     let port = dir.path().join("ttyUSB-m1");
     let clock = Clock::monotonic();
@@ -243,6 +253,7 @@ fn a_module_that_vanishes_does_not_stall_the_tick_and_the_summary_agrees_with_th
 
 #[test]
 fn a_module_plugged_back_three_times_is_found_again_within_a_second_and_the_others_are_untouched() {
+    let _alone = alone();
     let dir = tempfile::tempdir().unwrap();
     let (p1, p2) = (dir.path().join("ttyUSB-m1"), dir.path().join("ttyUSB-m2"));
     let clock = Clock::monotonic();
@@ -341,6 +352,7 @@ fn a_module_plugged_back_three_times_is_found_again_within_a_second_and_the_othe
 /// once or 3 ms late.
 #[test]
 fn drift_is_found_within_20_ppm_in_10_s_of_pty_modules_that_answer_fast_or_slow() {
+    let _alone = alone();
     let dir = tempfile::tempdir().unwrap();
     let (p1, p2) = (
         dir.path().join("ttyUSB-fast"),
