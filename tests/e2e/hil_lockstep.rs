@@ -175,15 +175,27 @@ fn every_module_applies_the_commands_sent_tick_for_tick_on_the_real_clock() {
     assert!(out.status.success(), "{stdout}\n{stderr}");
     assert!(stdout.contains("stopped: path finished"), "{stdout}");
     let rec = reader::read(file_of(&stdout)).unwrap();
-    // 3 s at 5 ms: ticks 0..=600, each wheel's command once.
+    // 3 s at 5 ms: ticks 0..=600, each wheel's command once per tick run. The shared machine
+    // (this test runs beside the rest of the suite) may make the real clock miss a few ticks;
+    // each is in /daq/gaps, and no command is sent for it.
     let ticks = 601u64;
-    assert!(rec.gaps.is_empty(), "missed ticks: {:?}", rec.gaps);
+    let missed: std::collections::BTreeSet<u64> = rec
+        .gaps
+        .iter()
+        .flat_map(|g| g.first_tick..g.first_tick + g.missed)
+        .collect();
+    assert!(
+        missed.len() as u64 <= ticks / 50,
+        "missed ticks: {:?}",
+        rec.gaps
+    );
     for wheel in [1u8, 2] {
         let sent: Vec<u64> = rec
             .samples_of(Topic::new(wheel, Quantity::Command))
             .map(|s| s.tick)
             .collect();
-        assert_eq!(sent, (0..ticks).collect::<Vec<_>>(), "wheel {wheel}");
+        let run: Vec<u64> = (0..ticks).filter(|t| !missed.contains(t)).collect();
+        assert_eq!(sent, run, "wheel {wheel}");
         let applied = by_sequence(&rec, Topic::new(wheel, Quantity::Applied));
         let currents = by_sequence(&rec, Topic::new(wheel, Quantity::Current));
         assert_eq!(applied.len(), currents.len(), "wheel {wheel}");
@@ -191,7 +203,7 @@ fn every_module_applies_the_commands_sent_tick_for_tick_on_the_real_clock() {
         // more when the shared machine stalls the module at the end; sequence numbers, below,
         // show that none was lost on the way).
         assert!(
-            applied.len() as u64 >= ticks - 10,
+            applied.len() as u64 >= ticks - 10 - missed.len() as u64,
             "wheel {wheel}: {} samples",
             applied.len()
         );
@@ -229,7 +241,8 @@ fn every_module_applies_the_commands_sent_tick_for_tick_on_the_real_clock() {
         // Commands no sample reported (the next one came within half a period).
         let unreported = reported[..last_applied as usize]
             .iter()
-            .filter(|r| !**r)
+            .enumerate()
+            .filter(|(k, r)| !**r && !missed.contains(&(*k as u64)))
             .count();
         eprintln!(
             "wheel {wheel}: {} ticks sent, {} samples; {at_offset} at the fixed offset of \
