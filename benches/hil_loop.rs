@@ -7,7 +7,9 @@
 //!
 //! The figures come from each recording's closing `/daq/timing` record (the whole run's
 //! histogram): lateness p99 and max, missed ticks and the tick's work p99. Then the wall time of
-//! `rig demo` (all five configurations in virtual time), `RIG_DEMO_RUNS` times.
+//! `rig demo` (all five configurations in virtual time), `RIG_DEMO_RUNS` times. And how tick for
+//! tick each HIL run was (`/wheel/<n>/applied` against the sample's tick): a share of a timing
+//! figure, so it is measured here rather than bounded in `tests/e2e/hil_lockstep.rs`.
 //!
 //! `RIG_BLOCKS` (default 4) pairs of `RIG_BLOCK_S` (default 6) seconds.
 //! `cargo bench --bench hil_loop`.
@@ -17,8 +19,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use rig_daq::reader;
+use rig_daq::reader::{self, Recording};
 use rig_daq::recorder::schema::TimingRecord;
+use rig_daq::sample::{Quantity, Topic};
 
 const RIG: &str = env!("CARGO_BIN_EXE_rig");
 const BAUD: u32 = 1_000_000;
@@ -114,8 +117,8 @@ fn file_of(stdout: &str) -> PathBuf {
         .into()
 }
 
-/// Run `cmd` to its end; the closing `/daq/timing` record of the recording it names.
-fn timing_of(mut cmd: Command) -> TimingRecord {
+/// Run `cmd` to its end; the recording it names, read back and removed.
+fn recording_of(mut cmd: Command) -> Recording {
     let out = cmd.output().expect("rig");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
@@ -126,10 +129,52 @@ fn timing_of(mut cmd: Command) -> TimingRecord {
     let file = file_of(&stdout);
     let rec = reader::read(&file).expect("the recording");
     let _ = std::fs::remove_file(&file);
+    rec
+}
+
+/// The closing `/daq/timing` record (the whole run's histogram).
+fn timing(rec: &Recording) -> TimingRecord {
     rec.timing.last().cloned().expect("a /daq/timing record")
 }
 
-fn hil_block(config: &Path, csv: &Path, out: &Path) -> TimingRecord {
+/// How tick-for-tick a HIL run was, over every wheel: samples stamped the tick after the
+/// command they report (the fixed pipeline offset of a module sampling half a period after
+/// its command), and commands sent that no sample reported (the next one reached the module
+/// before it sampled).
+#[derive(Default, Clone, Copy)]
+struct Lockstep {
+    samples: usize,
+    at_offset: usize,
+    sent: usize,
+    unreported: usize,
+}
+
+fn lockstep(rec: &Recording) -> Lockstep {
+    let mut l = Lockstep::default();
+    for wheel in 1..=MODULES as u8 {
+        let sent: Vec<u64> = rec
+            .samples_of(Topic::new(wheel, Quantity::Command))
+            .map(|s| s.tick)
+            .collect();
+        let mut reported = std::collections::BTreeSet::new();
+        let mut last = 0;
+        for a in rec.samples_of(Topic::new(wheel, Quantity::Applied)) {
+            let k = a.value as u64;
+            l.samples += 1;
+            l.at_offset += usize::from(a.tick == k + 1);
+            reported.insert(k);
+            last = last.max(k);
+        }
+        l.sent += sent.iter().filter(|&&t| t <= last).count();
+        l.unreported += sent
+            .iter()
+            .filter(|&&t| t <= last && !reported.contains(&t))
+            .count();
+    }
+    l
+}
+
+fn hil_block(config: &Path, csv: &Path, out: &Path) -> (TimingRecord, Lockstep) {
     let mut c = Command::new(RIG);
     c.args(["hil", "run", "--no-analyze", "--config"])
         .arg(config)
@@ -138,7 +183,8 @@ fn hil_block(config: &Path, csv: &Path, out: &Path) -> TimingRecord {
         .arg("--out")
         .arg(out)
         .env("XDG_RUNTIME_DIR", out);
-    timing_of(c)
+    let rec = recording_of(c);
+    (timing(&rec), lockstep(&rec))
 }
 
 fn record_block(config: &Path, seconds: u64, out: &Path) -> TimingRecord {
@@ -148,7 +194,7 @@ fn record_block(config: &Path, seconds: u64, out: &Path) -> TimingRecord {
         .args(["--duration", &format!("{seconds}s"), "--out"])
         .arg(out)
         .env("XDG_RUNTIME_DIR", out);
-    timing_of(c)
+    timing(&recording_of(c))
 }
 
 fn line(name: &str, t: &TimingRecord) -> String {
@@ -174,21 +220,29 @@ fn main() {
     let csv = commands_csv(dir.path(), seconds as f64);
     let out = dir.path().join("out");
     std::fs::create_dir(&out).expect("out");
-    let (mut hil, mut rec) = (Vec::new(), Vec::new());
+    let (mut hil, mut rec, mut steps) = (Vec::new(), Vec::new(), Vec::new());
     for k in 0..blocks {
         // Alternate which goes first, so a slow stretch does not always hit the same one.
-        if k % 2 == 0 {
-            hil.push(hil_block(&config, &csv, &out));
+        let (h, l) = if k % 2 == 0 {
+            let h = hil_block(&config, &csv, &out);
             rec.push(record_block(&config, seconds, &out));
+            h
         } else {
             rec.push(record_block(&config, seconds, &out));
-            hil.push(hil_block(&config, &csv, &out));
-        }
+            hil_block(&config, &csv, &out)
+        };
+        hil.push(h);
+        steps.push(l);
         let (h, r) = (hil.last().unwrap(), rec.last().unwrap());
         println!(
-            "block {k}: {} | {}",
+            "block {k}: {} | {} | lockstep: {} of {} samples at the fixed offset, {} of {} \
+             commands reported by no sample",
             line("rig hil run", h),
-            line("rig record", r)
+            line("rig record", r),
+            l.at_offset,
+            l.samples,
+            l.unreported,
+            l.sent
         );
     }
     let p99 = |v: &[TimingRecord]| median(v.iter().map(|t| t.lateness_p99_us).collect());
@@ -220,6 +274,20 @@ fn main() {
             .map(|r| format!("{r:.2}"))
             .collect::<Vec<_>>()
             .join(", ")
+    );
+    let all = steps.iter().fold(Lockstep::default(), |a, l| Lockstep {
+        samples: a.samples + l.samples,
+        at_offset: a.at_offset + l.at_offset,
+        sent: a.sent + l.sent,
+        unreported: a.unreported + l.unreported,
+    });
+    println!(
+        "lockstep, {MODULES} wheels: {:.1} % of {} samples stamped the tick after the command \
+         they report, {:.2} % of {} commands reported by no sample",
+        100.0 * all.at_offset as f64 / all.samples.max(1) as f64,
+        all.samples,
+        100.0 * all.unreported as f64 / all.sent.max(1) as f64,
+        all.sent
     );
     drop(modules);
     let mut walls = Vec::new();

@@ -67,6 +67,9 @@ pub struct RunArgs {
     /// Do not ask for SCHED_FIFO and locked memory (real clock only).
     #[arg(long)]
     pub no_realtime: bool,
+    /// How the tick thread waits for each deadline, as `rig record --spin`.
+    #[arg(long, value_name = "HOW", default_value = "adaptive", value_parser = crate::cmd::record::parse_spin)]
+    pub spin: crate::cmd::record::Spin,
 }
 
 /// Run `rig hil ...`.
@@ -132,6 +135,7 @@ fn run_run(args: RunArgs) -> anyhow::Result<ExitCode> {
         stop,
         realtime: !args.no_realtime,
         stream: true,
+        wait: args.spin.wait(),
         ..RecordOptions::default()
     };
     let clock = daemon::clock_for(&config, virtual_time);
