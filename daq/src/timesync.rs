@@ -47,6 +47,9 @@ pub struct TimeSyncConfig {
     /// Below this host-time span the points cannot tell drift from jitter: drift is taken as 0
     /// and only the offset is fitted.
     pub min_drift_span: Duration,
+    /// Nor with fewer round trips than this, whatever their span: four midpoints scattered by
+    /// a millisecond over half a second fit a slope thousands of ppm off.
+    pub min_drift_points: usize,
 }
 
 impl Default for TimeSyncConfig {
@@ -57,6 +60,7 @@ impl Default for TimeSyncConfig {
             rtt_factor: 1.5,
             rtt_slack: Duration::from_micros(100),
             min_drift_span: Duration::from_millis(500),
+            min_drift_points: MIN_CLASS_POINTS,
         }
     }
 }
@@ -95,8 +99,9 @@ pub struct ClockEstimate {
     pub rtt_p50_us: u64,
     /// Round trips the fit used.
     pub samples: usize,
-    /// False while the round trips span less than [`TimeSyncConfig::min_drift_span`]: then
-    /// `drift_ppm` is 0 by assumption, not measured.
+    /// False while the round trips span less than [`TimeSyncConfig::min_drift_span`] or are
+    /// fewer than [`TimeSyncConfig::min_drift_points`]: then `drift_ppm` is 0 by assumption,
+    /// not measured.
     pub drift_fitted: bool,
 }
 
@@ -275,7 +280,8 @@ impl TimeSync {
         }
         let (mx, my) = (sx / n, sy / n);
         let span_us = last.host_us - first.host_us;
-        let drift_fitted = span_us >= self.config.min_drift_span.as_secs_f64() * 1e6;
+        let drift_fitted = span_us >= self.config.min_drift_span.as_secs_f64() * 1e6
+            && points.len() >= self.config.min_drift_points.max(2);
         let slope = if drift_fitted {
             let (mut sxx, mut sxy) = (0.0, 0.0);
             for p in &points {

@@ -55,6 +55,10 @@ struct Counting {
     silent_from: Option<u64>,
     /// At this tick its link fails when it is commanded (an unplugged module).
     unplugged_at: Option<u64>,
+    /// From this tick on its polls fail; the first one still hands over a sample that arrived
+    /// after the tick's deadline, so it carries the next tick (a module cut off right after
+    /// its last sample).
+    lost_after_late_sample_at: Option<u64>,
     /// At this tick the device reports a fault (a module's over-current FAULT).
     fault_at: Option<u64>,
     last_polled: Option<u64>,
@@ -70,6 +74,7 @@ impl Counting {
             fail_every: None,
             silent_from: None,
             unplugged_at: None,
+            lost_after_late_sample_at: None,
             fault_at: None,
             last_polled: None,
             stop_at: None,
@@ -103,22 +108,26 @@ impl Source for Counting {
         if self.silent_from.is_some_and(|k| tick.index >= k) {
             return Ok(());
         }
+        if let Some(k) = self.lost_after_late_sample_at.filter(|&k| tick.index >= k) {
+            if tick.index == k {
+                out.push(Sample {
+                    tick: k + 1,
+                    sequence: Some(k + 1),
+                    ..counting_sample(self.wheel, tick)
+                });
+            }
+            return Err(SourceError::Link {
+                module: "counting".into(),
+                detail: "end of file".into(),
+            });
+        }
         if self.fail_every.is_some_and(|n| tick.index % n == n - 1) {
             return Err(SourceError::Bus {
                 sensor: "counting".into(),
                 detail: "NACK".into(),
             });
         }
-        out.push(Sample {
-            topic: Topic::new(self.wheel, Quantity::Current),
-            tick: tick.index,
-            host_time: tick.deadline,
-            device_time_us: None,
-            sequence: Some(tick.index),
-            raw: tick.index as i32,
-            value: tick.index as f64 / 1000.0,
-            unit: Unit::Ampere,
-        });
+        out.push(counting_sample(self.wheel, tick));
         Ok(())
     }
     fn samples_per_tick(&self) -> u32 {
@@ -133,6 +142,20 @@ impl Source for Counting {
             self.fault_at = None;
             "FAULT OVERCURRENT (detail 3)".to_string()
         })
+    }
+}
+
+/// The sample `Counting` yields for `wheel` at `tick`.
+fn counting_sample(wheel: u8, tick: &Tick) -> Sample {
+    Sample {
+        topic: Topic::new(wheel, Quantity::Current),
+        tick: tick.index,
+        host_time: tick.deadline,
+        device_time_us: None,
+        sequence: Some(tick.index),
+        raw: tick.index as i32,
+        value: tick.index as f64 / 1000.0,
+        unit: Unit::Ampere,
     }
 }
 
@@ -248,6 +271,40 @@ fn failed_polls_are_counted_as_bus_errors_and_missing_from_the_file() {
     assert_eq!(ticks.len(), 180);
     assert!(!ticks.contains(&9) && !ticks.contains(&199) && ticks.contains(&10));
     assert!(summary.to_string().contains("bus errors 20"), "{summary}");
+}
+
+#[test]
+fn a_gap_starts_after_the_last_sample_even_one_stamped_the_next_tick() {
+    let dir = tempfile::tempdir().unwrap();
+    let clock = Clock::virtual_clock();
+    let mut cut = Counting::new(1);
+    cut.lost_after_late_sample_at = Some(100);
+    let summary = daemon::record(
+        &config(),
+        rig(&clock, vec![cut, Counting::new(2)]),
+        options(dir.path(), 1000),
+    )
+    .unwrap();
+    let rec = reader::read(&summary.files[0]).unwrap();
+    let ticks: Vec<u64> = rec
+        .samples_of(Topic::new(1, Quantity::Current))
+        .map(|s| s.tick)
+        .collect();
+    // Ticks 0..=99 polled, 101 handed over by the poll of 100 (tick 100 has none).
+    assert_eq!(ticks.last(), Some(&101));
+    assert_eq!(ticks.len(), 101);
+    let [gap] = &summary.link_gaps[..] else {
+        panic!("{:?}", summary.link_gaps);
+    };
+    // The first tick without a sample after the last one: 102, not the poll's 100.
+    assert_eq!((gap.first_tick, gap.back), (102, false));
+    assert_eq!(gap.first_tick + gap.ticks, 200, "{gap}");
+    let lost = rec
+        .events
+        .iter()
+        .find(|e| e.kind == "readings_lost")
+        .unwrap();
+    assert!(lost.text.contains("from tick 102"), "{lost:?}");
 }
 
 #[test]

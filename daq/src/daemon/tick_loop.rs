@@ -99,6 +99,10 @@ pub struct TickLoop {
     failed: Vec<bool>,
     /// Per source: since when (tick, host time) its link is down.
     down: Vec<Option<(u64, Duration, GapKind)>>,
+    /// Per source: the latest tick a sample of this tick's poll carries (a sample that arrived
+    /// after the deadline carries the next tick, so a link lost in the same poll is down only
+    /// from the tick after that).
+    polled_up_to: Vec<Option<u64>>,
     /// Links that were down and came back.
     link_gaps: Vec<LinkGap>,
     /// The tick and timing the last statistics (timing, health, clock) went out with.
@@ -237,6 +241,7 @@ impl TickLoop {
             cpu_start: None,
             failed: vec![false; rig.sources.len()],
             down: vec![None; rig.sources.len()],
+            polled_up_to: vec![None; rig.sources.len()],
             link_gaps: Vec::new(),
             stats_sent: None,
             unrun_tick: None,
@@ -488,7 +493,10 @@ impl TickLoop {
 
     fn poll_sources(&mut self, tick: &Tick, samples: &mut Vec<Sample>) {
         for (i, rs) in self.rig.sources.iter_mut().enumerate() {
-            if let Err(e) = rs.source.poll(tick, samples) {
+            let before = samples.len();
+            let polled = rs.source.poll(tick, samples);
+            self.polled_up_to[i] = samples[before..].iter().map(|s| s.tick).max();
+            if let Err(e) = polled {
                 // A link that is down loses what its module streams, which the sequence
                 // numbers count; its gap is recorded on its own (`track_links`).
                 if rs.source.connected() {
@@ -540,11 +548,14 @@ impl TickLoop {
                     } else {
                         GapKind::Readings
                     };
-                    self.down[i] = Some((tick.index, now, kind));
+                    // The first tick without its samples.
+                    let first = self.polled_up_to[i]
+                        .map_or(tick.index, |t| tick.index.max(t.saturating_add(1)));
+                    self.down[i] = Some((first, now, kind));
                     let name = rs.source.name();
                     self.events.push((
                         LinkGap::event_kinds(kind)[0].into(),
-                        LinkGap::start_text(name, kind, tick.index),
+                        LinkGap::start_text(name, kind, first),
                     ));
                 }
                 (true, Some((first_tick, since, kind))) => {
@@ -553,7 +564,7 @@ impl TickLoop {
                         module: rs.source.name().to_string(),
                         kind,
                         first_tick,
-                        ticks: tick.index - first_tick,
+                        ticks: tick.index.saturating_sub(first_tick),
                         duration: now.saturating_sub(since),
                         back: true,
                     };

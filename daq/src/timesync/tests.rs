@@ -123,6 +123,31 @@ fn a_short_span_fits_the_offset_only() {
 }
 
 #[test]
+fn four_round_trips_over_a_second_are_too_few_for_a_drift() {
+    // A module 40 ppm fast; four round trips 300 ms apart, their midpoints 0.4 ms apart in
+    // jitter: fitted, the slope would be off by about a hundred ppm.
+    let fit = |n: u64| {
+        let mut sync = TimeSync::new(TimeSyncConfig::default());
+        for k in 0..n {
+            let send_us = 1_000_000 + k * 300_000;
+            let rtt = 400 + (k % 2) * 200;
+            sync.observe(
+                Duration::from_micros(send_us),
+                Duration::from_micros(send_us + rtt),
+                module_us(send_us + 200),
+            );
+        }
+        sync.estimate().unwrap()
+    };
+    let few = fit(4);
+    assert_eq!(few.samples, 4);
+    assert!(!few.drift_fitted, "{few:?}");
+    assert_eq!(few.drift_ppm, 0.0);
+    let enough = fit(MIN_CLASS_POINTS as u64);
+    assert!(enough.drift_fitted, "{enough:?}");
+}
+
+#[test]
 fn a_reply_before_its_request_is_refused() {
     let mut sync = TimeSync::new(TimeSyncConfig::default());
     let v = sync.observe(Duration::from_micros(500), Duration::from_micros(400), 1);
@@ -159,11 +184,18 @@ fn a_link_that_turns_slower_for_good_never_mixes_two_biases() {
             continue;
         }
         let e = sync.estimate().unwrap();
-        // Whichever class is fitted, the drift stays right (a mix would read ±80 ppm).
-        assert!(
-            (e.drift_ppm - DRIFT_PPM).abs() < 0.1,
-            "round trip {i}: {e:?}"
-        );
+        // Whichever class is fitted, the drift stays right (a mix would read ±80 ppm), once
+        // there are enough round trips to fit one.
+        if e.samples < MIN_CLASS_POINTS {
+            assert!(!e.drift_fitted, "round trip {i}: {e:?}");
+            assert_eq!(e.drift_ppm, 0.0, "round trip {i}");
+        } else {
+            assert!(e.drift_fitted, "round trip {i}: {e:?}");
+            assert!(
+                (e.drift_ppm - DRIFT_PPM).abs() < 0.1,
+                "round trip {i}: {e:?}"
+            );
+        }
         // The window of 64 keeps the newest accepted points: the fast ones left are fitted
         // while there are at least 8 of them, then the slow ones.
         let fast_left = 40.min(64 - slow_accepted.min(64));
@@ -174,9 +206,15 @@ fn a_link_that_turns_slower_for_good_never_mixes_two_biases() {
         };
         assert_eq!(e.samples, fitted, "round trip {i}");
         // The fitted class's bias: the midpoint is rtt / 2 − 1000 µs after the clock read.
+        // (Before the drift is fitted the offset also takes what the clock gained by then.)
         let expected_us = OFFSET_US - k * (fitted_rtt_us / 2.0 - 1000.0);
+        let gained_us = if e.drift_fitted {
+            0.0
+        } else {
+            DRIFT_PPM * 1e-6 * (1_000_000.0 + i as f64 * 1_000_000.0)
+        };
         assert!(
-            (e.offset_us - expected_us).abs() < 2.0,
+            (e.offset_us - expected_us).abs() < 2.0 + gained_us,
             "round trip {i}: {e:?}, expected {expected_us}"
         );
     }
