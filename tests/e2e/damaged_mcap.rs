@@ -139,3 +139,28 @@ fn damaged_length_fields_are_refused_in_words_not_by_aborting() {
         );
     }
 }
+
+/// Found by the `mcap_file` fuzz target's long run: a recording whose data section is whole but
+/// whose summary section holds a channel with a message-encoding length of 4 GiB. `rig recover`
+/// read the summary through the crate's summary reader, which reserved that length first: under
+/// the limit it aborted ("memory allocation of 4294967292 bytes failed", exit 134). Now each
+/// summary record's lengths are checked before the crate parses it: the summary is named as
+/// damaged and the data section is salvaged.
+#[test]
+fn a_summary_record_with_a_damaged_length_is_named_and_the_data_salvaged() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz/regressions/mcap_file/oom-summary-channel");
+    let out = dir.path().join("recovered.mcap");
+    let (code, stderr) = rig_limited(&["recover", path_str(&input), "-o", path_str(&out)]);
+    assert_eq!(code, Some(0), "rig recover: {stderr}");
+    let rec = rig_daq::reader::read(&out).unwrap();
+    assert_eq!(rec.end, rig_daq::reader::End::Finished);
+    // 18 messages come through (12 of them samples); the damaged metadata before them is
+    // skipped, the summary is rebuilt.
+    assert_eq!(rec.samples.len(), 12, "{stderr}");
+    let csv = dir.path().join("csv");
+    let (code, stderr) = rig_limited(&["export", path_str(&input), "--csv", path_str(&csv)]);
+    assert_eq!(code, Some(1), "rig export: {stderr}");
+    assert!(stderr.contains("damaged"), "{stderr}");
+}

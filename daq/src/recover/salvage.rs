@@ -403,12 +403,56 @@ pub(crate) fn footer_problem(file: &File, len: u64) -> io::Result<Option<String>
     Ok(read_summary(file, len)?.err())
 }
 
+/// Every record of the summary section (from the footer's summary start to the footer) framed
+/// inside it and with its length fields inside the record ([`crate::reader::check_lengths`]):
+/// the crate's summary reader reserves a string's stated length before it reads it, so a
+/// damaged channel topic length in the summary asked for 4 GiB. Files too short for a footer,
+/// or whose footer says there is no summary, pass (the crate's reader says what is wrong).
+fn summary_lengths(file: &File, len: u64) -> io::Result<Result<(), String>> {
+    let Some(footer_at) = len.checked_sub(FOOTER_AND_MAGIC) else {
+        return Ok(Ok(()));
+    };
+    let mut tail = [0u8; FOOTER_AND_MAGIC as usize];
+    if read_at(file, footer_at, &mut tail)? < tail.len() || tail[0] != op::FOOTER {
+        return Ok(Ok(()));
+    }
+    let mut pos = le_u64(&tail, 9).unwrap_or(0);
+    if pos == 0 || pos > footer_at {
+        return Ok(Ok(()));
+    }
+    while pos < footer_at {
+        if footer_at - pos < FRAME {
+            return Ok(Err(format!(
+                "the summary ends inside a record's frame at byte {pos}"
+            )));
+        }
+        let (opcode, rlen) = frame_at(file, pos)?;
+        if rlen > footer_at - pos - FRAME || rlen > RECORD_LIMIT {
+            return Ok(Err(format!(
+                "the summary's record 0x{opcode:02x} at byte {pos} says {rlen} bytes, past the \
+                 footer at {footer_at}"
+            )));
+        }
+        let body = body_at(file, pos, rlen)?;
+        if let Err(e) = crate::reader::check_lengths(opcode, &body) {
+            return Ok(Err(format!(
+                "the summary's record 0x{opcode:02x} at byte {pos} is damaged: {e}"
+            )));
+        }
+        pos += FRAME + rlen;
+    }
+    Ok(Ok(()))
+}
+
 /// The summary section of `file` as the `mcap` crate reads it (`None`: the footer says there
 /// is none), or why it does not parse.
 pub(crate) fn read_summary(
     file: &File,
     len: u64,
 ) -> io::Result<Result<Option<mcap::Summary>, String>> {
+    if let Err(e) = summary_lengths(file, len)? {
+        return Ok(Err(e));
+    }
     let mut reader = SummaryReader::new_with_options(
         SummaryReaderOptions::default()
             .with_file_size(len)
