@@ -533,9 +533,10 @@ pub(crate) fn check_lengths(opcode: u8, body: &[u8]) -> std::result::Result<(), 
             c.string("attachment name")?;
             c.string("media type")
         }
-        // Statistics: counts and times, then the per-channel counts map.
+        // Statistics: message count (8), schema count (2), channel, attachment, metadata and
+        // chunk counts (4 each), start and end times (8 each), then the per-channel counts map.
         0x0B => {
-            c.skip(46, "statistics")?;
+            c.skip(42, "statistics")?;
             c.field32("channel message counts")
         }
         // Metadata: name, map.
