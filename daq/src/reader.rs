@@ -295,6 +295,9 @@ fn decode_error(path: &Path, topic: &str, sequence: u32, reason: String) -> Erro
     }
 }
 
+/// The most [`scan`] and the salvage read from a file in one go.
+pub(crate) const READ_PIECE: usize = 1 << 20;
+
 /// Walk the data section of an MCAP stream record by record, the records inside chunks included,
 /// handing each to `visit`. Stops at the data-end record, at the end of the input, or at the first
 /// record that is cut off or damaged; a chunk is only opened once its CRC checks, so every record
@@ -327,7 +330,10 @@ pub(crate) fn scan<R: Read, E: From<Error>>(
         };
         match event {
             LinearReadEvent::ReadRequest(n) => {
-                let buf = reader.insert(n);
+                // The reader asks for a whole record at once, as long as its length field says;
+                // reading it a piece at a time keeps memory to the bytes the file really holds
+                // (a damaged length of 1 GiB in a 4 KiB file is found short, not allocated).
+                let buf = reader.insert(n.min(READ_PIECE));
                 let got = read_some(&mut input, buf).map_err(|e| E::from(Error::io(path, e)))?;
                 total += got as u64;
                 if first_bytes.len() < 8 {

@@ -164,3 +164,48 @@ fn a_summary_record_with_a_damaged_length_is_named_and_the_data_salvaged() {
     assert_eq!(code, Some(1), "rig export: {stderr}");
     assert!(stderr.contains("damaged"), "{stderr}");
 }
+
+/// A record whose length field says 900 MB in a file of a few hundred bytes (a cut file whose
+/// length bytes were damaged, or a corrupt sector). The `mcap` crate's reader asks for the whole
+/// record at once; rig used to hand it a buffer of that size, zeroed, before reading a byte,
+/// which under the limit aborted the process. Now rig reads a record a piece at a time, so
+/// memory follows the bytes the file holds: the record is found cut short, what came before it
+/// is kept.
+#[test]
+fn a_record_longer_than_its_file_is_found_short_without_allocating_its_length() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut bytes = MAGIC.to_vec();
+    bytes.extend(record(0x01, &[string(b""), string(b"rig")].concat()));
+    // A metadata record declaring 900 MB, followed by 200 bytes of it.
+    bytes.push(0x0C);
+    bytes.extend_from_slice(&900_000_000u64.to_le_bytes());
+    bytes.extend_from_slice(&[b'z'; 200]);
+    let input = dir.path().join("long-record.mcap");
+    std::fs::write(&input, &bytes).unwrap();
+    let csv = dir.path().join("csv");
+    let (code, stderr) = rig_limited(&["export", path_str(&input), "--csv", path_str(&csv)]);
+    assert_ne!(code, Some(134), "rig export aborted: {stderr}");
+    assert_ne!(code, None, "rig export was killed: {stderr}");
+    let out = dir.path().join("recovered.mcap");
+    let (code, stderr) = rig_limited(&["recover", path_str(&input), "-o", path_str(&out)]);
+    assert_eq!(code, Some(1), "rig recover: {stderr}");
+    assert!(stderr.contains("nothing to salvage"), "{stderr}");
+    // In this process, through rig's reader: the file is cut short, nothing is lost before it.
+    let rec = rig_daq::reader::read(&input).unwrap();
+    assert!(
+        matches!(
+            rec.end,
+            rig_daq::reader::End::Truncated(_) | rig_daq::reader::End::Unfinished
+        ),
+        "{:?}",
+        rec.end
+    );
+    // Memory followed the file: this process's peak resident size stayed far below 900 MB.
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    let peak_kb: u64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap();
+    assert!(peak_kb < 400_000, "peak RSS {peak_kb} kB");
+}

@@ -463,7 +463,8 @@ pub(crate) fn read_summary(
         match event {
             Err(e) => return Ok(Err(format!("the summary does not parse: {e}"))),
             Ok(SummaryReadEvent::ReadRequest(n)) => {
-                let got = read_at(file, pos, reader.insert(n))?;
+                // A piece at a time, as in `reader::scan`: memory follows the file, not a length.
+                let got = read_at(file, pos, reader.insert(n.min(crate::reader::READ_PIECE)))?;
                 reader.notify_read(got);
                 pos += got as u64;
             }
