@@ -199,7 +199,7 @@ fn every_source_row_has_a_model_figure() {
 /// an off-centre mass do not help: the wheels follow the body, so they reach the currents only
 /// through the net ground wrench, and `rig fit` refuses the centre of mass as unconstrained by
 /// these targets on omni3, omni4 and mecanum4 (the shipped files keep it at the centre).
-const KNOWN_MISSES: [(&str, &str, &str); 10] = [
+const KNOWN_MISSES: [(&str, &str, &str); 8] = [
     ("omni3", "sideways, wheel 1", "peak"),
     ("omni3", "sideways, wheel 3", "peak"),
     ("omni4", "first straight, wheels 1 and 4", "steady"),
@@ -207,8 +207,6 @@ const KNOWN_MISSES: [(&str, &str, &str); 10] = [
     ("omni4", "first straight, wheel 3", "steady"),
     ("omni4", "sideways, wheel 2", "steady"),
     ("omni4", "sideways, wheel 3", "steady"),
-    ("omni4", "backwards, wheel 1", "peak"),
-    ("omni4", "backwards, wheel 4", "peak"),
     ("mecanum4", "backwards, wheel 3", "peak"),
 ];
 

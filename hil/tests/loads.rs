@@ -39,7 +39,7 @@ fn a_centred_mass_gives_every_wheel_its_equal_share() {
 
 #[test]
 fn loads_sum_to_the_weight_and_balance_its_moment_about_the_centre_of_mass() {
-    // Offsets up to 40 % of the half wheelbase (omni4: 0.113 m, mecanum4/diff4: 0.10 x 0.15 m,
+    // Offsets up to 40 % of the half wheelbase (omni4: 0.139 × 0.08 m, mecanum4/diff4: 0.10 x 0.15 m,
     // omni3: the wheels' 0.16 m radius, 0.08 m to the front pair's line).
     for name in ["diff4", "omni3", "omni4", "mecanum4"] {
         for (cx, cy) in [(0.03, 0.0), (0.0, -0.04), (-0.025, 0.035), (0.04, 0.02)] {
@@ -144,9 +144,9 @@ fn a_centre_of_mass_outside_the_support_is_refused_naming_the_wheel() {
         "{text}"
     );
     assert!(text.contains("wheel M2 would carry -"), "{text}");
-    // omni4: inside the square of wheels but outside the diamond where a rigid plate keeps all
-    // four down (|x| + |y| < 0.113 m): the rear right wheel lifts.
-    let text = with_com("omni4", 0.1, 0.1)
+    // omni4: inside the rectangle of wheels (±0.139 m × ±0.08 m) but outside the diamond where a
+    // rigid plate keeps all four down (|x|/0.139 + |y|/0.08 < 1): the rear right wheel lifts.
+    let text = with_com("omni4", 0.1, 0.05)
         .wheel_normal_loads_n()
         .unwrap_err()
         .to_string();
@@ -177,11 +177,11 @@ fn each_wheels_rolling_resistance_follows_its_own_load() {
         let full = c * load * r * (4.0 * r / p.ground.slip_speed_m_s).tanh();
         assert_relative_eq!(b.rolling_torque_nm(i, 4.0), full, max_relative = 1e-9);
     }
-    // 40 mm forward on a 0.113 m half wheelbase: the front pair carries 1/4 + 0.04/(4·0.113).
+    // 40 mm forward on a 0.139 m half wheelbase: the front pair carries 1/4 + 0.04/(4·0.139).
     let w = wheel_weight_n(&p);
     assert_relative_eq!(
         loads[0],
-        w * (0.25 + 0.04 / (4.0 * 0.113137085)),
+        w * (0.25 + 0.04 / (4.0 * 0.138564065)),
         max_relative = 1e-9
     );
 }
@@ -238,7 +238,7 @@ fn on_omni4_only_a_sideways_centre_of_mass_splits_the_straight_currents_left_fro
     for (a, b) in forward.iter().zip(&at_centre) {
         assert_relative_eq!(*a, *b, max_relative = 1e-9);
     }
-    // 40 mm left (35 % of the half wheelbase): 0.2537 A left, 0.2479 A right, ±1.2 %.
+    // 40 mm left (half the 0.08 m half track): the left wheels draw more, the right less.
     let left = shifted_to(0.0, 0.04);
     assert_relative_eq!(left[0], left[2], max_relative = 1e-6);
     assert_relative_eq!(left[1], left[3], max_relative = 1e-6);
