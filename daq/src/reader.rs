@@ -139,6 +139,44 @@ fn kind_of(topic: &str) -> Kind {
     }
 }
 
+/// How a message on `topic` with `message_encoding` is decoded.
+fn channel_kind(topic: &str, message_encoding: &str) -> Kind {
+    match kind_of(topic) {
+        Kind::Sample(t) if message_encoding == "json" => Kind::JsonSample(t),
+        k => k,
+    }
+}
+
+/// One message's contents as what [`for_each`] hands out, or why they do not decode.
+fn decode_item(topic: &str, kind: &Kind, data: &[u8]) -> std::result::Result<Item, String> {
+    let json = |e: serde_json::Error| e.to_string();
+    Ok(match kind {
+        Kind::Sample(t) => Item::Sample(schema::decode_sample(*t, data)?),
+        Kind::JsonSample(t) => Item::Sample(schema::decode_sample_json(*t, data)?),
+        Kind::Timing => Item::Timing(serde_json::from_slice(data).map_err(json)?),
+        Kind::Gap => Item::Gap(serde_json::from_slice(data).map_err(json)?),
+        Kind::Event => Item::Event(serde_json::from_slice(data).map_err(json)?),
+        Kind::Pose => Item::Pose(serde_json::from_slice(data).map_err(json)?),
+        Kind::Twist => Item::Twist(serde_json::from_slice(data).map_err(json)?),
+        Kind::Health(m) => Item::Health(m.clone(), serde_json::from_slice(data).map_err(json)?),
+        Kind::Clock(m) => Item::Clock(m.clone(), serde_json::from_slice(data).map_err(json)?),
+        Kind::Other => Item::Other {
+            topic: topic.to_owned(),
+        },
+    })
+}
+
+/// Whether rig's reader decodes a message on `topic` (sent with `message_encoding`) holding
+/// `data`, and if not why: what `rig recover` checks before it copies a message, so that the
+/// file it writes reads back.
+pub(crate) fn message_decodes(
+    topic: &str,
+    message_encoding: &str,
+    data: &[u8],
+) -> std::result::Result<(), String> {
+    decode_item(topic, &channel_kind(topic, message_encoding), data).map(|_| ())
+}
+
 /// One thing found in a recording, handed out by [`for_each`] in file order.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Item {
@@ -179,10 +217,7 @@ pub fn for_each(path: impl AsRef<Path>, mut visit: impl FnMut(Item) -> Result<()
     scan(path, BufReader::new(file), |record| {
         let item = match record {
             Record::Channel(c) => {
-                let kind = match kind_of(&c.topic) {
-                    Kind::Sample(t) if c.message_encoding == "json" => Kind::JsonSample(t),
-                    k => k,
-                };
+                let kind = channel_kind(&c.topic, &c.message_encoding);
                 channels.insert(c.id, (c.topic, kind));
                 return Ok(());
             }
@@ -195,28 +230,8 @@ pub fn for_each(path: impl AsRef<Path>, mut visit: impl FnMut(Item) -> Result<()
                         format!("unknown channel {}", header.channel_id),
                     ));
                 };
-                let bad = |reason: String| decode_error(path, topic, header.sequence, reason);
-                let json = |e: serde_json::Error| bad(e.to_string());
-                match kind {
-                    Kind::Sample(t) => Item::Sample(schema::decode_sample(*t, &data).map_err(bad)?),
-                    Kind::JsonSample(t) => {
-                        Item::Sample(schema::decode_sample_json(*t, &data).map_err(bad)?)
-                    }
-                    Kind::Timing => Item::Timing(serde_json::from_slice(&data).map_err(json)?),
-                    Kind::Gap => Item::Gap(serde_json::from_slice(&data).map_err(json)?),
-                    Kind::Event => Item::Event(serde_json::from_slice(&data).map_err(json)?),
-                    Kind::Pose => Item::Pose(serde_json::from_slice(&data).map_err(json)?),
-                    Kind::Twist => Item::Twist(serde_json::from_slice(&data).map_err(json)?),
-                    Kind::Health(m) => {
-                        Item::Health(m.clone(), serde_json::from_slice(&data).map_err(json)?)
-                    }
-                    Kind::Clock(m) => {
-                        Item::Clock(m.clone(), serde_json::from_slice(&data).map_err(json)?)
-                    }
-                    Kind::Other => Item::Other {
-                        topic: topic.clone(),
-                    },
-                }
+                decode_item(topic, kind, &data)
+                    .map_err(|reason| decode_error(path, topic, header.sequence, reason))?
             }
             Record::Metadata(m) => Item::Metadata(m.name, m.metadata),
             Record::Attachment { header, data, .. } => Item::Attachment(SessionAttachment {

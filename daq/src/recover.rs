@@ -21,7 +21,7 @@
 
 mod salvage;
 
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::fs::{File, OpenOptions};
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -53,6 +53,12 @@ pub struct RecoverReport {
     pub skipped: Vec<Skipped>,
     /// Messages dropped because their channel's record was in a damaged stretch.
     pub orphaned: u64,
+    /// Messages dropped because their contents do not decode as their topic's (whole records
+    /// whose bytes are damaged, e.g. an empty `/daq/timing` message): copied, they would make
+    /// the recovered file unreadable to rig.
+    pub undecodable: u64,
+    /// The first undecodable message: its topic, sequence number and why.
+    pub first_undecodable: Option<String>,
     /// Messages the input's own summary counts, when its summary is intact.
     pub expected_messages: Option<u64>,
 }
@@ -63,7 +69,11 @@ impl RecoverReport {
     pub fn lost_messages(&self) -> u64 {
         match self.expected_messages {
             Some(n) => n.saturating_sub(self.messages),
-            None => self.skipped.iter().map(|s| s.messages).sum::<u64>() + self.orphaned,
+            None => {
+                self.skipped.iter().map(|s| s.messages).sum::<u64>()
+                    + self.orphaned
+                    + self.undecodable
+            }
         }
     }
 }
@@ -171,13 +181,16 @@ fn rewrite(
         input_end: End::Unfinished,
         skipped: Vec::new(),
         orphaned: 0,
+        undecodable: 0,
+        first_undecodable: None,
         expected_messages: summary
             .as_ref()
             .and_then(|s| s.stats.as_ref())
             .map(|s| s.message_count),
     };
     let mut schemas: HashSet<u16> = HashSet::new();
-    let mut channels: HashSet<u16> = HashSet::new();
+    // Each channel's topic and message encoding, to check a message decodes before it is copied.
+    let mut channels: HashMap<u16, (String, String)> = HashMap::new();
     if let Some(summary) = &summary {
         let mut by_id: Vec<_> = summary.schemas.values().collect();
         by_id.sort_by_key(|s| s.id);
@@ -194,7 +207,7 @@ fn rewrite(
             writer
                 .add_channel_with_id(c.id, schema_id, &c.topic, &c.message_encoding, &c.metadata)
                 .map_err(out_err)?;
-            channels.insert(c.id);
+            channels.insert(c.id, (c.topic.clone(), c.message_encoding.clone()));
         }
     }
     let walked = walk(
@@ -220,11 +233,18 @@ fn rewrite(
                             &c.metadata,
                         )
                         .map_err(out_err)?;
-                    channels.insert(c.id);
+                    channels.insert(c.id, (c.topic, c.message_encoding));
                 }
                 Record::Message { header, data } => {
-                    if !channels.contains(&header.channel_id) {
+                    let Some((topic, encoding)) = channels.get(&header.channel_id) else {
                         report.orphaned += 1;
+                        return Ok(());
+                    };
+                    if let Err(why) = crate::reader::message_decodes(topic, encoding, &data) {
+                        report.undecodable += 1;
+                        report.first_undecodable.get_or_insert_with(|| {
+                            format!("{topic} message {}: {why}", header.sequence)
+                        });
                         return Ok(());
                     }
                     writer

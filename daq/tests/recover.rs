@@ -661,3 +661,65 @@ fn a_path_named_in_a_recordings_metadata_is_never_opened() {
     assert_eq!(got.unwrap(), 1);
     assert!(!missing.exists());
 }
+
+/// Found by the `mcap_file` fuzz target: a file whose records are whole but one message's bytes
+/// are not what its topic holds (an empty `/daq/timing` message). `rig recover` copied it, and
+/// the file it wrote was one rig's own reader refuses ("EOF while parsing a value"). Now a
+/// message is copied only if it decodes as its topic's; the rest are dropped and counted.
+#[test]
+fn messages_whose_contents_do_not_decode_are_dropped_and_counted_so_the_output_reads() {
+    let dir = scratch();
+    let original = example();
+    let (mut timing_seen, mut sample_seen) = (false, false);
+    let (mut total, mut damaged) = (0u64, Vec::new());
+    let mut bytes = Vec::new();
+    {
+        let mut w = mcap::Writer::new(std::io::Cursor::new(&mut bytes)).unwrap();
+        for m in mcap::MessageStream::new(&original).unwrap() {
+            let mut m = m.unwrap();
+            total += 1;
+            if !timing_seen && m.channel.topic == "/daq/timing" {
+                timing_seen = true;
+                damaged.push(m.sequence);
+                m.data = std::borrow::Cow::Owned(Vec::new());
+            } else if !sample_seen && m.channel.topic == "/wheel/1/current" && total > 20 {
+                sample_seen = true;
+                damaged.push(m.sequence);
+                m.data = std::borrow::Cow::Owned(m.data[..10].to_vec());
+            }
+            w.write(&m).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    assert!(timing_seen && sample_seen);
+    // rig's reader refuses the damaged input, at the first damaged message.
+    let input = dir.path().join("bad-contents.mcap");
+    std::fs::write(&input, &bytes).unwrap();
+    let err = reader::read(&input).unwrap_err().to_string();
+    assert!(
+        err.contains("/daq/timing") || err.contains("/wheel/1/current"),
+        "{err}"
+    );
+    let (report, out) = recover_bytes(dir.path(), "bad-contents", &bytes);
+    let report = report.unwrap();
+    assert_eq!(report.undecodable, 2, "{report:?}");
+    assert_eq!(report.messages, total - 2);
+    assert_eq!(report.lost_messages(), 2);
+    let first = report.first_undecodable.as_deref().unwrap();
+    assert!(
+        first.starts_with("/daq/timing message") || first.starts_with("/wheel/1/current message"),
+        "{first}"
+    );
+    // The output reads back through rig's reader, every other message in it.
+    let rec = reader::read(&out).unwrap();
+    assert_eq!(rec.end, End::Finished);
+    let wheel1 = rec
+        .samples_of(Topic::parse("/wheel/1/current").unwrap())
+        .count() as u64;
+    let wheel1_before = mcap::MessageStream::new(&original)
+        .unwrap()
+        .filter(|m| m.as_ref().unwrap().channel.topic == "/wheel/1/current")
+        .count() as u64;
+    assert_eq!(wheel1, wheel1_before - 1);
+    assert_eq!(crate_reads(&std::fs::read(&out).unwrap()), total - 2);
+}

@@ -67,7 +67,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             report.orphaned
         );
     }
-    if !report.skipped.is_empty() {
+    if report.undecodable > 0 {
+        println!(
+            "dropped {} messages whose contents do not decode (the first: {})",
+            report.undecodable,
+            report.first_undecodable.as_deref().unwrap_or("?")
+        );
+    }
+    if !report.skipped.is_empty() || report.undecodable > 0 {
         match report.expected_messages {
             Some(n) => println!(
                 "lost {} of the {n} messages the input's summary counts",
