@@ -45,9 +45,10 @@ pub struct Body {
     wheel_loads_n: Vec<Scalar>,
 }
 
-/// One wheel's ground contact, its constants precomputed (a wheel without friction has none).
-#[derive(Debug, Clone)]
-struct Contact {
+/// One wheel's ground contact, its constants precomputed (a wheel without friction has none in
+/// [`Body`]'s list; [`Body::contact`] gives it one whose friction is zero).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Contact {
     /// Index of the wheel.
     wheel: usize,
     /// Contact point, body frame, m.
@@ -58,6 +59,40 @@ struct Contact {
     full_n: Scalar,
     /// `r · (d·f)`: the wheel speed's share of the slip, m/rad (0 for conventional wheels).
     drive_share_m: Scalar,
+}
+
+impl Contact {
+    /// A contact without friction: its load is exactly zero.
+    pub(crate) const NONE: Contact = Contact {
+        wheel: usize::MAX,
+        position_m: Vector2::new(0.0, 0.0),
+        free: Vector2::new(0.0, 0.0),
+        full_n: 0.0,
+        drive_share_m: 0.0,
+    };
+
+    /// The friction of this contact for body twist `(vx, vy, wz)` and the wheel turning at
+    /// `speed_rad_s`: the wrench on the body at the origin and the torque on the wheel (N·m,
+    /// positive along its speed). See [`Body::ground_load_into`] for the derivation.
+    #[inline(always)]
+    pub(crate) fn load(
+        &self,
+        twist_body: &Twist,
+        speed_rad_s: Scalar,
+        inverse_slip_s_m: Scalar,
+    ) -> (Twist, Scalar) {
+        let (vx, vy, wz) = (twist_body.x, twist_body.y, twist_body.z);
+        let p = self.position_m;
+        // Contact-point velocity along the free direction, less the wheel's own share.
+        let along_m_s = (vx - wz * p.y) * self.free.x + (vy + wz * p.x) * self.free.y;
+        let slip_m_s = along_m_s - speed_rad_s * self.drive_share_m;
+        let friction_n = self.full_n * tanh(slip_m_s * inverse_slip_s_m);
+        let (fx, fy) = (-self.free.x * friction_n, -self.free.y * friction_n);
+        (
+            Twist::new(fx, fy, p.x * fy - p.y * fx),
+            friction_n * self.drive_share_m,
+        )
+    }
 }
 
 impl Body {
@@ -187,11 +222,7 @@ impl Body {
     /// (opposes the speed; 0 for an index past the last wheel).
     #[inline(always)]
     pub fn rolling_torque_nm(&self, wheel: usize, speed_rad_s: Scalar) -> Scalar {
-        self.rolling_torque_full_nm
-            .get(wheel)
-            .copied()
-            .unwrap_or(0.0)
-            * tanh(speed_rad_s * self.rolling_scale_s)
+        self.rolling_torque_of(self.rolling_torque_full_nm(wheel), speed_rad_s)
     }
 
     /// Ground loads for body twist `u` and wheel speeds `ω`: returns the wrench on the body at
@@ -225,7 +256,6 @@ impl Body {
         for t in wheel_torques_nm.iter_mut().take(kinematics.wheel_count()) {
             *t = 0.0;
         }
-        let (vx, vy, wz) = (twist_body.x, twist_body.y, twist_body.z);
         for c in &self.contacts {
             let (Some(&speed), Some(torque_nm)) = (
                 wheel_speeds_rad_s.get(c.wheel),
@@ -233,15 +263,47 @@ impl Body {
             ) else {
                 continue;
             };
-            let p = c.position_m;
-            // Contact-point velocity along the free direction, less the wheel's own share.
-            let along_m_s = (vx - wz * p.y) * c.free.x + (vy + wz * p.x) * c.free.y;
-            let slip_m_s = along_m_s - speed * c.drive_share_m;
-            let friction_n = c.full_n * tanh(slip_m_s * self.inverse_slip_s_m);
-            let (fx, fy) = (-c.free.x * friction_n, -c.free.y * friction_n);
-            wrench += Twist::new(fx, fy, p.x * fy - p.y * fx);
-            *torque_nm = friction_n * c.drive_share_m;
+            let (on_body, on_wheel) = c.load(twist_body, speed, self.inverse_slip_s_m);
+            wrench += on_body;
+            *torque_nm = on_wheel;
         }
+        self.add_caster_wrench(twist_body, &mut wrench);
+        wrench
+    }
+
+    /// Wheel `wheel`'s ground contact ([`Contact::NONE`] for a wheel without friction).
+    pub(crate) fn contact(&self, wheel: usize) -> Contact {
+        self.contacts
+            .iter()
+            .find(|c| c.wheel == wheel)
+            .copied()
+            .unwrap_or(Contact::NONE)
+    }
+
+    /// `1 / v_s`, s/m: a contact's slip speed to its friction's tanh argument.
+    #[inline(always)]
+    pub(crate) fn inverse_slip_s_m(&self) -> Scalar {
+        self.inverse_slip_s_m
+    }
+
+    /// Wheel `wheel`'s rolling torque at full slip, N·m (0 past the last wheel).
+    pub(crate) fn rolling_torque_full_nm(&self, wheel: usize) -> Scalar {
+        self.rolling_torque_full_nm
+            .get(wheel)
+            .copied()
+            .unwrap_or(0.0)
+    }
+
+    /// Rolling-resistance torque of a wheel whose full-slip torque is `full_nm` turning at
+    /// `speed_rad_s`, N·m (opposes the speed).
+    #[inline(always)]
+    pub(crate) fn rolling_torque_of(&self, full_nm: Scalar, speed_rad_s: Scalar) -> Scalar {
+        full_nm * tanh(speed_rad_s * self.rolling_scale_s)
+    }
+
+    /// Add the casters' rolling resistance at body twist `twist_body` to `wrench`.
+    #[inline(always)]
+    pub(crate) fn add_caster_wrench(&self, twist_body: &Twist, wrench: &mut Twist) {
         if self.caster_load_n > 0.0 {
             let v = Vector2::new(twist_body.x, twist_body.y);
             let speed = v.norm();
@@ -250,10 +312,9 @@ impl Body {
                     * self.caster_load_n
                     * tanh(speed / self.slip_speed_m_s);
                 let force = -v * (magnitude / speed);
-                wrench += Twist::new(force.x, force.y, 0.0);
+                *wrench += Twist::new(force.x, force.y, 0.0);
             }
         }
-        wrench
     }
 
     /// Generalised force of the ground on the twist `u` when the wheels follow it (`ω = J·u`):

@@ -6,8 +6,9 @@ use crate::Scalar;
 const SATURATED: Scalar = 20.0;
 
 /// From this |x| up, `tanh(x) = 1 − 2u/(1 + u)` with `u = e^{−2|x|} ≤ 4.6·10⁻⁵` is taken as
-/// `1 − 2u·(1 − u·(1 − u))`: the first term left out, `2u⁴`, is under 10⁻¹⁷, and there is no
-/// division. The regularised frictions mostly sit here (a wheel at cruise speed: 7–10).
+/// `1 − 2u·(1 − u)`: the first term left out, `2u³`, is under 2·10⁻¹³, and there is no
+/// division. As `u` only moves the result by `2u`, it needs only 10⁻⁸ of its own precision
+/// ([`exp_coarse`]). The regularised frictions mostly sit here (a wheel at cruise speed: 5–10).
 const LARGE: Scalar = 5.0;
 
 /// Below this |x| the series `x − x³/3 + 2x⁵/15 − 17x⁷/315` is used: its first term left out
@@ -15,19 +16,19 @@ const LARGE: Scalar = 5.0;
 /// log₂(1/SMALL) ≈ 10 bits, a relative error under 10⁻¹² (the tolerance this function keeps).
 const SMALL: Scalar = 1e-3;
 
-/// `tanh(x)` within 10⁻¹² relative of the C library's (within a few ulp above |x| = 0.25),
-/// cheaper than it on the regularised frictions of the model: an inlined [`exp`] instead of
-/// `tanh`'s `expm1`, no division from |x| = 5 up, a short series near zero (a wheel not
-/// sliding sideways, a wheel at rest) and no call at all once saturated (the speeds are often
-/// far past their regularising speed, where it is ±1).
+/// `tanh(x)` within 10⁻¹² relative of the C library's (a few ulp for 0.25 ≤ |x| < 5, under
+/// 2·10⁻¹³ from 5 up), cheaper than it on the regularised frictions of the model: an inlined
+/// [`exp`] instead of `tanh`'s `expm1`, no division and a coarser `exp` from |x| = 5 up, a
+/// short series near zero (a wheel not sliding sideways, a wheel at rest) and no call at all
+/// once saturated (the speeds are often far past their regularising speed, where it is ±1).
 #[inline(always)]
 pub fn tanh(x: Scalar) -> Scalar {
     let a = x.abs();
     if a >= SATURATED {
         1.0_f64.copysign(x)
     } else if a >= LARGE {
-        let u = exp(-2.0 * a);
-        (1.0 - 2.0 * u * (1.0 - u * (1.0 - u))).copysign(x)
+        let u = exp_coarse(-2.0 * a);
+        (1.0 - 2.0 * u * (1.0 - u)).copysign(x)
     } else if a >= SMALL {
         (1.0 - 2.0 / (exp(2.0 * a) + 1.0)).copysign(x)
     } else {
@@ -59,6 +60,23 @@ fn exp(x: Scalar) -> Scalar {
     (t + t * expm1_r) * scale
 }
 
+/// `e^x` for −40 ≤ x ≤ −10 within 4·10⁻¹¹ relative: [`exp`]'s reduction with `ln2/64` in one
+/// part (`64k + j` is at most 3 700 here, so the rounding of `(64k + j)·ln2/64` is under
+/// 10⁻¹⁴ of `r`'s range) and `e^r − 1` to r³ (the term left out, r⁴/24, is under 4·10⁻¹¹).
+/// [`tanh`] calls it where a relative error of 10⁻⁸ would still do.
+#[inline(always)]
+fn exp_coarse(x: Scalar) -> Scalar {
+    const SHIFT: Scalar = 6_755_399_441_055_744.0;
+    let shifted = x * INV_LN2_64 + SHIFT;
+    let nearest = shifted - SHIFT;
+    let k = shifted.to_bits() as i32;
+    let r = x - nearest * LN2_64;
+    let expm1_r = r + r * r * (0.5 + r * (1.0 / 6.0));
+    let t = Scalar::from_bits(EXP_TABLE_BITS[(k & 63) as usize]);
+    let scale = Scalar::from_bits((((k >> 6) + 1023) as u64) << 52);
+    (t + t * expm1_r) * scale
+}
+
 /// `2^{j/64}` for j = 0…63, correctly rounded (from 60-digit decimal arithmetic), as bits.
 #[rustfmt::skip]
 const EXP_TABLE_BITS: [u64; 64] = [
@@ -83,6 +101,8 @@ const EXP_TABLE_BITS: [u64; 64] = [
 const LN2_64_HI: f64 = 0.010830424695086549;
 /// ln2/64 − [`LN2_64_HI`].
 const LN2_64_LO: f64 = 1.162596423439437e-12;
+/// ln2/64.
+const LN2_64: f64 = LN2_64_HI + LN2_64_LO;
 /// 64/ln2.
 const INV_LN2_64: f64 = 92.33248261689366;
 
@@ -113,9 +133,11 @@ mod tests {
         assert!(everywhere < 1e-12, "worst relative error {everywhere:e}");
         let near_small = worst_over(0.0, 4.0 * SMALL, 400_000);
         assert!(near_small < 1e-12, "worst relative error {near_small:e}");
-        // Above a quarter, a few ulp.
-        let large = worst_over(0.25, 24.4, 400_000);
-        assert!(large < 1e-15, "worst relative error {large:e}");
+        // From a quarter to LARGE, a few ulp; from LARGE up, the terms left out.
+        let middle = worst_over(0.25, LARGE * (1.0 - 1e-16), 400_000);
+        assert!(middle < 1e-15, "worst relative error {middle:e}");
+        let large = worst_over(LARGE, 24.4, 400_000);
+        assert!(large < 2e-13, "worst relative error {large:e}");
         for x in [
             SMALL,
             0.999 * SMALL,
@@ -133,6 +155,19 @@ mod tests {
         assert_eq!(tanh(0.0), 0.0);
         assert!(tanh(Scalar::NAN).is_nan());
         assert_eq!(tanh(Scalar::INFINITY), 1.0);
+    }
+
+    #[test]
+    fn the_coarse_exp_is_within_4e_11_where_tanh_uses_it() {
+        let n = 400_000;
+        let mut worst: Scalar = 0.0;
+        for k in 0..=n {
+            let x = -10.0 - 30.0 * k as Scalar / n as Scalar;
+            worst = worst.max(((exp_coarse(x) - x.exp()) / x.exp()).abs());
+        }
+        assert!(worst < 4e-11, "worst relative error {worst:e}");
+        // Coarser than exp, but not by more than it needs to be.
+        assert!(worst > 1e-13, "worst relative error {worst:e}");
     }
 
     #[test]

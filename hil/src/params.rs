@@ -14,6 +14,14 @@ use crate::{HilError, Result, Scalar};
 /// Names of the built-in configurations, in the order `--all` runs them.
 pub const BUILTIN_NAMES: [&str; 5] = ["diff2", "diff4", "omni3", "omni4", "mecanum4"];
 
+/// Most wheels a configuration may have. The step keeps each wheel's state in arrays of a size
+/// fixed at compile time (see `robot.rs`); two, three and four wheels have arrays of their own
+/// size, five to eight share arrays of eight.
+pub const MAX_WHEELS: usize = 8;
+
+/// Why a configuration with more than [`MAX_WHEELS`] wheels is refused.
+pub const TOO_MANY_WHEELS: &str = "rig models at most 8 wheels";
+
 const BUILTIN_TOML: [&str; 5] = [
     include_str!("../params/diff2.toml"),
     include_str!("../params/diff4.toml"),
@@ -527,13 +535,17 @@ impl Params {
             w.inertia_kg_m2 >= 0.0,
             nonneg,
         )?;
-        if self.wheels.len() < 2 {
+        if self.wheels.len() < 2 || self.wheels.len() > MAX_WHEELS {
             return Err(HilError::ParamOutOfRange {
                 path: origin.to_owned(),
                 line: 0,
                 field: "wheels (count)".to_owned(),
                 value: self.wheels.len() as f64,
-                reason: "needs at least 2 wheels",
+                reason: if self.wheels.len() < 2 {
+                    "needs at least 2 wheels"
+                } else {
+                    TOO_MANY_WHEELS
+                },
             });
         }
         for (i, mount) in self.wheels.iter().enumerate() {
