@@ -3,6 +3,7 @@
 #![deny(missing_docs)]
 
 pub mod calibration;
+mod chunk;
 pub mod command;
 pub mod config;
 pub mod daemon;

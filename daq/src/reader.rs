@@ -313,6 +313,13 @@ fn decode_error(path: &Path, topic: &str, sequence: u32, reason: String) -> Erro
 /// The most [`scan`] and the salvage read from a file in one go.
 pub(crate) const READ_PIECE: usize = 1 << 20;
 
+/// What one record of the data section does to a [`scan`].
+enum Step {
+    Next,
+    Started,
+    Finished,
+}
+
 /// Walk the data section of an MCAP stream record by record, the records inside chunks included,
 /// handing each to `visit`. Stops at the data-end record, at the end of the input, or at the first
 /// record that is cut off or damaged; a chunk is only opened once its CRC checks, so every record
@@ -322,12 +329,26 @@ pub(crate) fn scan<R: Read, E: From<Error>>(
     mut input: R,
     mut visit: impl FnMut(Record<'_>) -> std::result::Result<(), E>,
 ) -> std::result::Result<End, E> {
+    // Chunks come out whole and rig opens them (`chunk`): the crate's reader would set aside as
+    // much memory as a chunk's header claims before decompressing it.
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
             .with_skip_end_magic(true)
-            .with_prevalidate_chunk_crcs(true)
+            .with_emit_chunks(true)
             .with_record_length_limit(1 << 30),
     );
+    let mut one =
+        |opcode: u8, data: &[u8]| -> std::result::Result<std::result::Result<Step, String>, E> {
+            match check_lengths(opcode, data)
+                .map_err(|e| format!("record 0x{opcode:02x} damaged: {e}"))
+                .and_then(|()| mcap::parse_record(opcode, data).map_err(|e| e.to_string()))
+            {
+                Ok(Record::Header(_)) => Ok(Ok(Step::Started)),
+                Ok(Record::DataEnd(_)) => Ok(Ok(Step::Finished)),
+                Ok(record) => visit(record).map(|()| Ok(Step::Next)),
+                Err(e) => Ok(Err(e)),
+            }
+        };
     let mut first_bytes: Vec<u8> = Vec::new();
     let mut total = 0u64;
     let mut started = false;
@@ -357,13 +378,33 @@ pub(crate) fn scan<R: Read, E: From<Error>>(
                 }
                 reader.notify_read(got);
             }
-            LinearReadEvent::Record { opcode, data } => match check_lengths(opcode, data)
-                .map_err(|e| format!("record 0x{opcode:02x} damaged: {e}"))
-                .and_then(|()| mcap::parse_record(opcode, data).map_err(|e| e.to_string()))
-            {
-                Ok(Record::Header(_)) => started = true,
-                Ok(Record::DataEnd(_)) => return Ok(End::Finished),
-                Ok(record) => visit(record)?,
+            LinearReadEvent::Record {
+                opcode: mcap::records::op::CHUNK,
+                data,
+            } => {
+                let inner = match check_lengths(mcap::records::op::CHUNK, data)
+                    .and_then(|()| crate::chunk::decompress(data))
+                {
+                    Ok(inner) => inner,
+                    Err(e) => return Ok(End::Truncated(format!("chunk damaged: {e}"))),
+                };
+                for record in crate::chunk::records(&inner) {
+                    let step = match record {
+                        Ok((opcode, data)) => one(opcode, data)?,
+                        Err(e) => Err(format!("chunk damaged: {e}")),
+                    };
+                    match step {
+                        Ok(Step::Next) => {}
+                        Ok(Step::Started) => started = true,
+                        Ok(Step::Finished) => return Ok(End::Finished),
+                        Err(e) => return Ok(End::Truncated(e)),
+                    }
+                }
+            }
+            LinearReadEvent::Record { opcode, data } => match one(opcode, data)? {
+                Ok(Step::Next) => {}
+                Ok(Step::Started) => started = true,
+                Ok(Step::Finished) => return Ok(End::Finished),
                 Err(e) => return Ok(End::Truncated(e)),
             },
         }

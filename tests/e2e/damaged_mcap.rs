@@ -87,8 +87,13 @@ fn damaged_files() -> Vec<(&'static str, Vec<u8>)> {
 
 /// `rig ARGS` under a 500 MB address-space limit: its exit code and stderr.
 fn rig_limited(args: &[&str]) -> (Option<i32>, String) {
+    rig_limited_to(500_000, args)
+}
+
+/// `rig args` under an address-space limit of `kb` kB.
+fn rig_limited_to(kb: u64, args: &[&str]) -> (Option<i32>, String) {
     let bin = rig().get_program().to_owned();
-    let mut script = String::from("ulimit -v 500000; exec \"$0\"");
+    let mut script = format!("ulimit -v {kb}; exec \"$0\"");
     for i in 0..args.len() {
         script.push_str(&format!(" \"${}\"", i + 1));
     }
@@ -201,11 +206,94 @@ fn a_record_longer_than_its_file_is_found_short_without_allocating_its_length() 
         rec.end
     );
     // Memory followed the file: this process's peak resident size stayed far below 900 MB.
+    let peak_kb = peak_rss_kb();
+    assert!(peak_kb < 400_000, "peak RSS {peak_kb} kB");
+}
+
+/// This process's peak resident size, kB.
+fn peak_rss_kb() -> u64 {
     let status = std::fs::read_to_string("/proc/self/status").unwrap();
-    let peak_kb: u64 = status
+    status
         .lines()
         .find_map(|l| l.strip_prefix("VmHWM:"))
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        .unwrap();
+        .unwrap()
+}
+
+/// A chunk whose header says 944 MB uncompressed around a few bytes of zstd (found by fuzzing:
+/// `fuzz/regressions/mcap_file/timeout-chunk-claims-944mb`, a 1938-byte file). The `mcap`
+/// crate's reader sets aside and zeroes a chunk's stated size before decompressing it: 2.3 s
+/// and 944 MB for `rig export` of a 2 KB file, an abort under the limit. rig now opens chunks
+/// itself, its memory growing with what the chunk really decompresses to, and refuses the
+/// chunk in words: what it said, what it held.
+#[test]
+fn a_chunk_claiming_more_than_it_holds_is_refused_without_allocating_its_claim() {
+    let dir = tempfile::tempdir().unwrap();
+    // A schema record inside the chunk, compressed for real.
+    let inner = record(
+        0x03,
+        &[
+            1u16.to_le_bytes().to_vec(),
+            string(b"s"),
+            string(b"jsonschema"),
+            string(b"{}"),
+        ]
+        .concat(),
+    );
+    let compressed = zstd::bulk::compress(&inner, 3).unwrap();
+    let claimed: u64 = 989_858_785;
+    let mut body = Vec::new();
+    body.extend_from_slice(&0u64.to_le_bytes());
+    body.extend_from_slice(&0u64.to_le_bytes());
+    body.extend_from_slice(&claimed.to_le_bytes());
+    body.extend_from_slice(&crc32fast::hash(&inner).to_le_bytes());
+    body.extend(string(b"zstd"));
+    body.extend_from_slice(&(compressed.len() as u64).to_le_bytes());
+    body.extend_from_slice(&compressed);
+    let bytes = file(&[record(0x06, &body)]);
+    assert!(bytes.len() < 200);
+    let input = dir.path().join("chunk-claim.mcap");
+    std::fs::write(&input, &bytes).unwrap();
+    let csv = dir.path().join("csv");
+    let (code, stderr) = rig_limited(&["export", path_str(&input), "--csv", path_str(&csv)]);
+    assert_eq!(code, Some(1), "rig export: {stderr}");
+    assert!(
+        stderr.contains("says 989858785 bytes uncompressed, more than the 268435456 rig opens"),
+        "{stderr}"
+    );
+    let out = dir.path().join("recovered.mcap");
+    let (code, stderr) = rig_limited(&["recover", path_str(&input), "-o", path_str(&out)]);
+    assert_ne!(code, Some(134), "rig recover aborted: {stderr}");
+    assert_ne!(code, None, "rig recover was killed: {stderr}");
+    // Under rig's cap the claim is refused once the content runs out, not set aside: 200 MB
+    // claimed, 30-odd bytes held, under a limit of 200 MB that setting it aside would exceed.
+    let mut small_claim = body.clone();
+    small_claim[16..24].copy_from_slice(&(200u64 << 20).to_le_bytes());
+    let input2 = dir.path().join("chunk-claim-200mb.mcap");
+    std::fs::write(&input2, file(&[record(0x06, &small_claim)])).unwrap();
+    let (code, stderr) = rig_limited_to(
+        200_000,
+        &["export", path_str(&input2), "--csv", path_str(&csv)],
+    );
+    assert_eq!(code, Some(1), "rig export: {stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "says {} bytes uncompressed, it holds {}",
+            200u64 << 20,
+            inner.len()
+        )),
+        "{stderr}"
+    );
+    // In this process, through rig's reader: damaged, in words, and memory followed the file
+    // (the peak is the whole test process's, other tests included).
+    for path in [&input, &input2] {
+        let rec = rig_daq::reader::read(path).unwrap();
+        assert!(
+            matches!(rec.end, rig_daq::reader::End::Truncated(_)),
+            "{:?}",
+            rec.end
+        );
+    }
+    let peak_kb = peak_rss_kb();
     assert!(peak_kb < 400_000, "peak RSS {peak_kb} kB");
 }

@@ -16,7 +16,6 @@ use std::os::unix::fs::FileExt;
 
 use mcap::records::{op, Record};
 use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
-use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 /// The 8 bytes that open and close every MCAP file.
 pub(crate) const MAGIC: &[u8] = mcap::MAGIC;
@@ -103,58 +102,20 @@ fn body_at(file: &File, offset: u64, rlen: u64) -> io::Result<Vec<u8>> {
     Ok(body)
 }
 
-/// The largest chunk rig decompresses when salvaging: far above what any recorder writes (rig's
-/// are well under a megabyte), far below what a damaged size field could ask for.
-const MAX_UNCOMPRESSED_CHUNK: u64 = 256 << 20;
-
 /// Decompress a chunk record's body, check its CRC and parse every record in it; all or nothing.
 fn open_chunk(body: &[u8]) -> Result<Vec<Record<'static>>, String> {
-    // The mcap crate reserves a string's stated length before reading it, so a damaged length
-    // field asks for up to 4 GiB: check the header's sizes against the body first (found by
-    // fuzzing, fuzz/regressions/mcap_file/), and every inner record's lengths before it parses.
-    let compression_len = le_u32(body, 28).map_or(u64::MAX, u64::from);
-    let available = body.len() as u64;
-    if 32 + compression_len + 8 > available {
-        return Err(format!(
-            "its compression name of {compression_len} bytes does not fit its {available}"
-        ));
-    }
-    if le_u64(body, 16).is_none_or(|n| n > MAX_UNCOMPRESSED_CHUNK) {
-        return Err(format!(
-            "it says {} bytes uncompressed, more than the {MAX_UNCOMPRESSED_CHUNK} rig opens",
-            le_u64(body, 16).unwrap_or(0)
-        ));
-    }
-    // The crate's sans-io reader decompresses and checks the CRC, and hands each inner record
-    // over raw, so its lengths can be checked before it is parsed.
-    let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default()
-            .with_skip_start_magic(true)
-            .with_skip_end_magic(true)
-            .with_prevalidate_chunk_crcs(true)
-            .with_record_length_limit(MAX_UNCOMPRESSED_CHUNK as usize),
-    );
-    let mut input: Vec<u8> = Vec::with_capacity(body.len() + 9);
-    input.push(op::CHUNK);
-    input.extend_from_slice(&(body.len() as u64).to_le_bytes());
-    input.extend_from_slice(body);
-    let mut input = &input[..];
+    // `chunk` checks the header's sizes against the body and grows its memory with what it
+    // decompresses; every inner record's lengths are checked before the `mcap` crate parses it
+    // (the crate reserves a string's stated length before reading it: found by fuzzing,
+    // fuzz/regressions/mcap_file/).
+    let inner = crate::chunk::decompress(body)?;
     let mut records = Vec::new();
-    while let Some(event) = reader.next_event() {
-        match event.map_err(|e| e.to_string())? {
-            LinearReadEvent::ReadRequest(n) => {
-                let take = n.min(input.len());
-                reader.insert(take).copy_from_slice(&input[..take]);
-                input = &input[take..];
-                reader.notify_read(take);
-            }
-            LinearReadEvent::Record { opcode, data } => {
-                crate::reader::check_lengths(opcode, data)
-                    .map_err(|e| format!("record {opcode:#04x} inside: {e}"))?;
-                let record = mcap::parse_record(opcode, data).map_err(|e| e.to_string())?;
-                records.push(record.into_owned());
-            }
-        }
+    for record in crate::chunk::records(&inner) {
+        let (opcode, data) = record?;
+        crate::reader::check_lengths(opcode, data)
+            .map_err(|e| format!("record {opcode:#04x} inside: {e}"))?;
+        let record = mcap::parse_record(opcode, data).map_err(|e| e.to_string())?;
+        records.push(record.into_owned());
     }
     Ok(records)
 }
