@@ -5,20 +5,21 @@ use crate::Scalar;
 /// Above this |x|, `tanh(x)` is ±1 in `f64` (1 − tanh(19.1) < 2⁻⁵⁴).
 const SATURATED: Scalar = 20.0;
 
-/// From this |x| up, `tanh(x) = 1 − 2u/(1 + u)` with `u = e^{−2|x|} ≤ 4.6·10⁻⁵` is taken as
-/// `1 − 2u·(1 − u)`: the first term left out, `2u³`, is under 2·10⁻¹³, and there is no
-/// division. As `u` only moves the result by `2u`, it needs only 10⁻⁸ of its own precision
-/// ([`exp_coarse`]). The regularised frictions mostly sit here (a wheel at cruise speed: 5–10).
-const LARGE: Scalar = 5.0;
+/// From this |x| up, `tanh(x) = 1 − 2u/(1 + u)` with `u = e^{−2|x|} ≤ 5.6·10⁻⁴` is taken as
+/// `1 − 2u·(1 − u·(1 − u))`: the first term left out, `2u⁴`, is under 2·10⁻¹³, and there is
+/// no division. As `u` only moves the result by `2u`, it needs only 10⁻⁹ of its own precision
+/// ([`exp_coarse`]). The regularised frictions mostly sit here (a wheel at cruise speed: 4–10;
+/// omni4's rolling resistance at cruise sits at 5, which is why the line is not drawn there).
+const LARGE: Scalar = 3.75;
 
 /// Below this |x| the series `x − x³/3 + 2x⁵/15 − 17x⁷/315` is used: its first term left out
 /// is `62x⁹/2835`, under 10⁻²⁰ of x here. Above it `1 − 2/(e^{2x} + 1)` cancels at most
 /// log₂(1/SMALL) ≈ 10 bits, a relative error under 10⁻¹² (the tolerance this function keeps).
 const SMALL: Scalar = 1e-3;
 
-/// `tanh(x)` within 10⁻¹² relative of the C library's (a few ulp for 0.25 ≤ |x| < 5, under
-/// 2·10⁻¹³ from 5 up), cheaper than it on the regularised frictions of the model: an inlined
-/// [`exp`] instead of `tanh`'s `expm1`, no division and a coarser `exp` from |x| = 5 up, a
+/// `tanh(x)` within 10⁻¹² relative of the C library's (a few ulp for 0.25 ≤ |x| < 3.75, under
+/// 3·10⁻¹³ from 3.75 up), cheaper than it on the regularised frictions of the model: an inlined
+/// [`exp`] instead of `tanh`'s `expm1`, no division and a coarser `exp` from |x| = 3.75 up, a
 /// short series near zero (a wheel not sliding sideways, a wheel at rest) and no call at all
 /// once saturated (the speeds are often far past their regularising speed, where it is ±1).
 #[inline(always)]
@@ -28,7 +29,7 @@ pub fn tanh(x: Scalar) -> Scalar {
         1.0_f64.copysign(x)
     } else if a >= LARGE {
         let u = exp_coarse(-2.0 * a);
-        (1.0 - 2.0 * u * (1.0 - u)).copysign(x)
+        (1.0 - 2.0 * u * (1.0 - u * (1.0 - u))).copysign(x)
     } else if a >= SMALL {
         (1.0 - 2.0 / (exp(2.0 * a) + 1.0)).copysign(x)
     } else {
@@ -60,10 +61,10 @@ fn exp(x: Scalar) -> Scalar {
     (t + t * expm1_r) * scale
 }
 
-/// `e^x` for −40 ≤ x ≤ −10 within 4·10⁻¹¹ relative: [`exp`]'s reduction with `ln2/64` in one
+/// `e^x` for −40 ≤ x ≤ −7.5 within 4·10⁻¹¹ relative: [`exp`]'s reduction with `ln2/64` in one
 /// part (`64k + j` is at most 3 700 here, so the rounding of `(64k + j)·ln2/64` is under
 /// 10⁻¹⁴ of `r`'s range) and `e^r − 1` to r³ (the term left out, r⁴/24, is under 4·10⁻¹¹).
-/// [`tanh`] calls it where a relative error of 10⁻⁸ would still do.
+/// [`tanh`] calls it where a relative error of 10⁻⁹ would still do.
 #[inline(always)]
 fn exp_coarse(x: Scalar) -> Scalar {
     const SHIFT: Scalar = 6_755_399_441_055_744.0;
@@ -137,7 +138,7 @@ mod tests {
         let middle = worst_over(0.25, LARGE * (1.0 - 1e-16), 400_000);
         assert!(middle < 1e-15, "worst relative error {middle:e}");
         let large = worst_over(LARGE, 24.4, 400_000);
-        assert!(large < 2e-13, "worst relative error {large:e}");
+        assert!(large < 3e-13, "worst relative error {large:e}");
         for x in [
             SMALL,
             0.999 * SMALL,
@@ -162,7 +163,7 @@ mod tests {
         let n = 400_000;
         let mut worst: Scalar = 0.0;
         for k in 0..=n {
-            let x = -10.0 - 30.0 * k as Scalar / n as Scalar;
+            let x = -7.5 - 32.5 * k as Scalar / n as Scalar;
             worst = worst.max(((exp_coarse(x) - x.exp()) / x.exp()).abs());
         }
         assert!(worst < 4e-11, "worst relative error {worst:e}");
