@@ -47,15 +47,26 @@ pub fn tanh(x: Scalar) -> Scalar {
 /// 1.5·2⁵², so that it needs no `round` (a library call without SSE4.1).
 #[inline(always)]
 fn exp(x: Scalar) -> Scalar {
-    const SHIFT: Scalar = 6_755_399_441_055_744.0;
-    let shifted = x * INV_LN2_64 + SHIFT;
-    let nearest = shifted - SHIFT;
-    // The integer is the low bits of the shifted value's mantissa (two's complement).
-    let k = shifted.to_bits() as i32;
+    let (nearest, k) = reduce(x);
     // ln2/64 in two parts: the first has 32 significant bits, so `nearest · LN2_64_HI` is exact.
     let r = (x - nearest * LN2_64_HI) - nearest * LN2_64_LO;
     let r2 = r * r;
     let expm1_r = r + r2 * ((0.5 + r * (1.0 / 6.0)) + r2 * (1.0 / 24.0 + r * (1.0 / 120.0)));
+    rebuild(k, expm1_r)
+}
+
+/// The integer `64k + j` nearest `x·64/ln2`, as a float and as an integer.
+#[inline(always)]
+fn reduce(x: Scalar) -> (Scalar, i32) {
+    const SHIFT: Scalar = 6_755_399_441_055_744.0;
+    let shifted = x * INV_LN2_64 + SHIFT;
+    // The integer is the low bits of the shifted value's mantissa (two's complement).
+    (shifted - SHIFT, shifted.to_bits() as i32)
+}
+
+/// `2^k · 2^{j/64} · (1 + expm1_r)` for the integer `64k + j` of [`reduce`].
+#[inline(always)]
+fn rebuild(k: i32, expm1_r: Scalar) -> Scalar {
     let t = Scalar::from_bits(EXP_TABLE_BITS[(k & 63) as usize]);
     let scale = Scalar::from_bits((((k >> 6) + 1023) as u64) << 52);
     (t + t * expm1_r) * scale
@@ -67,15 +78,9 @@ fn exp(x: Scalar) -> Scalar {
 /// [`tanh`] calls it where a relative error of 10⁻⁹ would still do.
 #[inline(always)]
 fn exp_coarse(x: Scalar) -> Scalar {
-    const SHIFT: Scalar = 6_755_399_441_055_744.0;
-    let shifted = x * INV_LN2_64 + SHIFT;
-    let nearest = shifted - SHIFT;
-    let k = shifted.to_bits() as i32;
+    let (nearest, k) = reduce(x);
     let r = x - nearest * LN2_64;
-    let expm1_r = r + r * r * (0.5 + r * (1.0 / 6.0));
-    let t = Scalar::from_bits(EXP_TABLE_BITS[(k & 63) as usize]);
-    let scale = Scalar::from_bits((((k >> 6) + 1023) as u64) << 52);
-    (t + t * expm1_r) * scale
+    rebuild(k, r + r * r * (0.5 + r * (1.0 / 6.0)))
 }
 
 /// `2^{j/64}` for j = 0…63, correctly rounded (from 60-digit decimal arithmetic), as bits.
