@@ -87,6 +87,10 @@ impl MockRobotOptions {
         let f = self.friction_scale;
         p.motor.coulomb_friction_nm *= f;
         p.motor.viscous_friction_nm_s_per_rad *= f;
+        for w in &mut p.wheels {
+            w.coulomb_friction_nm = w.coulomb_friction_nm.map(|c| c * f);
+            w.viscous_friction_nm_s_per_rad = w.viscous_friction_nm_s_per_rad.map(|v| v * f);
+        }
         p.ground.rolling_resistance_coefficient *= f;
         p.ground.caster_rolling_resistance_coefficient *= f;
         p.ground.lateral_friction_coefficient *= f;
@@ -356,7 +360,7 @@ impl MockRobot {
                 robot,
                 options,
                 wheels: (0..n).map(|_| History::default()).collect(),
-                current_a: vec![truth.motor.idle_current_a; n],
+                current_a: (0..n).map(|i| truth.motor_of(i).idle_current_a).collect(),
                 drives: vec![WheelDrive::Off; n],
                 stale_steps: 0,
                 origin_s: None,

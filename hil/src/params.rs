@@ -146,6 +146,38 @@ pub struct WheelMount {
     /// CCW, degrees (the roller-axis angle to the hub axis). Omni wheels use 90.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub roller_angle_deg: Option<Scalar>,
+    /// This wheel's drive module's own idle current, A, where it is not `[motor]`'s: the
+    /// modules are separate boards and servos, and draw differently (see
+    /// [`Params::motor_of`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub idle_current_a: Option<Scalar>,
+    /// This wheel's own gearbox Coulomb friction, N·m, where it is not `[motor]`'s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coulomb_friction_nm: Option<Scalar>,
+    /// This wheel's own gearbox viscous friction, N·m·s/rad, where it is not `[motor]`'s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub viscous_friction_nm_s_per_rad: Option<Scalar>,
+}
+
+impl WheelMount {
+    /// The motor parameters a wheel may set for itself, by key, with where each is kept:
+    /// what `[[wheels]]` takes beside its mounting, and what [`Params::motor_of`] applies.
+    pub const OWN_MOTOR_KEYS: [&'static str; 3] = [
+        "idle_current_a",
+        "coulomb_friction_nm",
+        "viscous_friction_nm_s_per_rad",
+    ];
+
+    /// This wheel's own value of the motor parameter `key` (one of [`Self::OWN_MOTOR_KEYS`]),
+    /// to read or set; `None` for another key.
+    pub fn own_motor_mut(&mut self, key: &str) -> Option<&mut Option<Scalar>> {
+        match key {
+            "idle_current_a" => Some(&mut self.idle_current_a),
+            "coulomb_friction_nm" => Some(&mut self.coulomb_friction_nm),
+            "viscous_friction_nm_s_per_rad" => Some(&mut self.viscous_friction_nm_s_per_rad),
+            _ => None,
+        }
+    }
 }
 
 /// The DC motor and gearbox of a drive module. Friction and inertia are at the output shaft.
@@ -325,6 +357,21 @@ impl Params {
     /// Total mass with payload, kg.
     pub fn total_mass_kg(&self) -> Scalar {
         self.body.mass_kg + self.payload.mass_kg
+    }
+
+    /// The motor of wheel `index` (in wheel order): `[motor]` with whatever that wheel's
+    /// `[[wheels]]` entry sets for itself (its idle current and gearbox frictions, which differ
+    /// from module to module). `[motor]` itself for an index past the wheels.
+    pub fn motor_of(&self, index: usize) -> MotorParams {
+        let mut m = self.motor.clone();
+        if let Some(w) = self.wheels.get(index) {
+            m.idle_current_a = w.idle_current_a.unwrap_or(m.idle_current_a);
+            m.coulomb_friction_nm = w.coulomb_friction_nm.unwrap_or(m.coulomb_friction_nm);
+            m.viscous_friction_nm_s_per_rad = w
+                .viscous_friction_nm_s_per_rad
+                .unwrap_or(m.viscous_friction_nm_s_per_rad);
+        }
+        m
     }
 
     /// Output-shaft torque constant when motoring, N·m/A: kₜ · gear ratio · efficiency.
@@ -576,6 +623,31 @@ impl Params {
                     }
                 }
             }
+            for (key, value) in [
+                ("idle_current_a", mount.idle_current_a),
+                ("coulomb_friction_nm", mount.coulomb_friction_nm),
+                (
+                    "viscous_friction_nm_s_per_rad",
+                    mount.viscous_friction_nm_s_per_rad,
+                ),
+            ] {
+                if let Some(v) = value {
+                    check(&name(key), v, v >= 0.0, nonneg)?;
+                }
+            }
+        }
+        if let Some(twice) = self
+            .wheels
+            .iter()
+            .enumerate()
+            .find(|(i, a)| self.wheels[..*i].iter().any(|b| b.name == a.name))
+            .map(|(_, a)| &a.name)
+        {
+            return Err(HilError::Invalid(format!(
+                "{}: two wheels are named {twice:?}: each needs a name of its own (a fit names \
+                 a wheel's own parameters by it)",
+                origin.display(),
+            )));
         }
         let m = &self.motor;
         for (field, value) in [

@@ -75,7 +75,7 @@ impl<const N: usize> Wheels<N> {
         Wheels {
             count,
             rows: std::array::from_fn(|i| rows.get(i).copied().unwrap_or_else(Twist::zeros)),
-            motors: std::array::from_fn(|_| Motor::new(&params.motor, &params.drive, step_s)),
+            motors: std::array::from_fn(|i| Motor::new(&params.motor_of(i), &params.drive, step_s)),
             contacts: std::array::from_fn(|i| {
                 if i < count {
                     body.contact(i)
@@ -391,6 +391,9 @@ mod tests {
                 y_m: y,
                 drive_angle_deg: 0.0,
                 roller_angle_deg: None,
+                idle_current_a: None,
+                coulomb_friction_nm: None,
+                viscous_friction_nm_s_per_rad: None,
             });
         }
         p

@@ -399,3 +399,231 @@ fn a_mock_rig_recording_with_known_parameters_is_fitted_back_within_ten_percent(
         "{err}"
     );
 }
+
+/// diff4's drive modules as the source measured them on the real robot: the left-front and
+/// left-rear (M1, M3) draw about twice what M2 and M4 draw going straight (0.136 against
+/// 0.07 A). Here each module has its own idle current and M2 its own gearbox friction.
+fn diff4_modules_apart(p: &mut Params) {
+    for (wheel, idle) in [("M1", 0.09), ("M2", 0.03), ("M3", 0.085), ("M4", 0.025)] {
+        set(p, &format!("wheels.{wheel}.idle_current_a"), idle);
+    }
+    set(p, "wheels.M2.coulomb_friction_nm", 0.06);
+}
+
+#[test]
+fn each_modules_own_idle_current_and_friction_are_fitted_back_within_two_percent() {
+    let mut truth = short("diff4");
+    diff4_modules_apart(&mut truth);
+    // A wheel's own values are its motor's; the others keep the shared ones.
+    assert_eq!(truth.motor_of(1).idle_current_a, 0.03);
+    assert_eq!(truth.motor_of(1).coulomb_friction_nm, 0.06);
+    assert_eq!(
+        truth.motor_of(0).coulomb_friction_nm,
+        truth.motor.coulomb_friction_nm
+    );
+    let targets = targets_from(&truth, &[MoveKind::Straight, MoveKind::Turn]);
+    // Each module's steady current is its own: M1 and M3 draw more than M2 and M4.
+    let figures = fit::evaluate(&truth, &targets).unwrap();
+    let steady = |label: &str| {
+        figures
+            .iter()
+            .find(|f| f.label == label && f.quantity == "steady")
+            .and_then(|f| f.model_a)
+            .unwrap()
+    };
+    assert!(steady("straight M1") > steady("straight M2") + 0.05);
+    assert!(steady("straight M3") > steady("straight M4") + 0.05);
+
+    // Start from the shared file, every module alike.
+    let start = short("diff4");
+    let free_names = [
+        "wheels.M1.idle_current_a",
+        "wheels.M2.idle_current_a",
+        "wheels.M3.idle_current_a",
+        "wheels.M4.idle_current_a",
+        "wheels.M2.coulomb_friction_nm",
+    ];
+    let free: Vec<FreeParameter> = free_names
+        .iter()
+        .map(|n| FreeParameter::parse(n).unwrap())
+        .collect();
+    // A wheel's own parameter takes the shared one's bounds.
+    assert_eq!((free[0].lo, free[0].hi), (0.0, 0.5));
+    let outcome = fit::fit(&start, &targets, &free).unwrap();
+    for v in &outcome.values {
+        let want = get(&truth, &v.name);
+        let rel = (v.value - want).abs() / want;
+        println!(
+            "{}: fitted {} vs truth {want} (start {})",
+            v.name, v.value, v.start
+        );
+        assert!(rel < 0.02, "{}: fitted {} vs truth {want}", v.name, v.value);
+        assert!(v.sigma.is_some_and(|s| s.is_finite()), "{v:?}");
+        // The start was the shared value, which that wheel had.
+        assert_eq!(v.start, get(&start, &v.name), "{}", v.name);
+    }
+    assert!(outcome.figures.iter().all(|f| f.within()));
+
+    // With every module's own idle current free, the shared one moves nothing: refused by name.
+    let mut with_shared = free.clone();
+    with_shared.push(FreeParameter::parse("motor.idle_current_a").unwrap());
+    let err = fit::fit(&start, &targets, &with_shared).unwrap_err();
+    match &err {
+        HilError::IllPosed { parameter, .. } => assert_eq!(parameter, "motor.idle_current_a"),
+        other => panic!("expected IllPosed, got {other}"),
+    }
+    // A wheel the configuration does not have is named, with the ones it has.
+    let err = fit::fit(
+        &start,
+        &targets,
+        &[FreeParameter::parse("wheels.M7.idle_current_a").unwrap()],
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("no wheel \"M7\"") && err.contains("M1, M2, M3, M4"),
+        "{err}"
+    );
+    // Only the motor parameters a module may have of its own are per wheel.
+    let err = FreeParameter::parse("wheels.M1.gear_ratio").unwrap_err();
+    assert!(matches!(err, HilError::UnknownParameter { .. }), "{err}");
+    assert!(
+        err.to_string().contains("wheels.<wheel>.idle_current_a"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_modules_own_fitted_value_gets_a_line_in_its_wheel_entry_and_reads_back() {
+    let text = Params::builtin_toml("diff4").unwrap();
+    let values = [
+        fit::FittedValue {
+            name: "wheels.M2.idle_current_a".into(),
+            start: 0.0359,
+            value: 0.0712,
+            sigma: Some(0.003),
+            lo: 0.0,
+            hi: 0.5,
+        },
+        fit::FittedValue {
+            name: "motor.idle_current_a".into(),
+            start: 0.0359,
+            value: 0.13,
+            sigma: None,
+            lo: 0.0,
+            hi: 0.5,
+        },
+    ];
+    let note = "run.mcap (4000 samples, lag 9.1 ms), 2026-12-25";
+    let out = fit::rewrite_params(text, &values, note).unwrap();
+    assert_eq!(out.lines().count(), text.lines().count() + 1);
+    // The new line is in M2's entry (after its last value, before M3's entry).
+    let lines: Vec<&str> = out.lines().collect();
+    let at = lines
+        .iter()
+        .position(|l| l.starts_with("idle_current_a = 0.0712"))
+        .unwrap();
+    let m2 = lines
+        .iter()
+        .position(|l| l.starts_with("name = \"M2\""))
+        .unwrap();
+    let m3 = lines
+        .iter()
+        .position(|l| l.starts_with("name = \"M3\""))
+        .unwrap();
+    assert!(m2 < at && at < m3, "{m2} {at} {m3}");
+    assert!(lines[at + 1].trim().is_empty() || lines[at + 1].starts_with('#'));
+    assert_eq!(
+        lines[at],
+        format!("idle_current_a = 0.0712  # fitted: {note}; ± 0.003; was 0.0359 (the shared [motor] idle_current_a)")
+    );
+    let back = Params::from_toml_str(&out, Path::new("x")).unwrap();
+    assert_eq!(back.motor.idle_current_a, 0.13);
+    assert_eq!(back.motor_of(1).idle_current_a, 0.0712);
+    assert_eq!(back.motor_of(0).idle_current_a, 0.13);
+    // Fitted again, the line is rewritten in place, its origin kept.
+    let again = [fit::FittedValue {
+        value: 0.07,
+        start: 0.0712,
+        ..values[0].clone()
+    }];
+    let out2 = fit::rewrite_params(&out, &again, "second run").unwrap();
+    assert_eq!(out2.lines().count(), out.lines().count());
+    let line = out2
+        .lines()
+        .find(|l| l.starts_with("idle_current_a = 0.07 "))
+        .unwrap();
+    assert!(
+        line.ends_with("was 0.0712 (run.mcap (4000 samples, lag 9.1 ms), 2026-12-25; ± 0.003)"),
+        "{line}"
+    );
+}
+
+#[test]
+fn a_mock_rig_whose_modules_differ_is_fitted_back_module_by_module_within_ten_percent() {
+    use rig_hil::fit::{fit_recording, RecordingFit};
+    use rig_hil::mock_robot::{MockRobotOptions, OwnParams};
+    use rig_hil::session::{run_hil, HilRun};
+
+    let dir = tempfile::tempdir().unwrap();
+    // The replayed model: the shipped diff4, every module alike. The mock robot: each module
+    // with its own idle current, as the source's measured diff4 (M1, M3 above M2, M4).
+    let model = dir.path().join("model.toml");
+    let truth_file = dir.path().join("truth.toml");
+    std::fs::write(&model, diff4_text(&[])).unwrap();
+    let own_idle = [("M1", 0.09), ("M2", 0.02), ("M3", 0.08), ("M4", 0.025)];
+    let mut truth_text = diff4_text(&[]);
+    for (wheel, idle) in own_idle {
+        let name_line = format!("name = \"{wheel}\"");
+        let at = truth_text.find(&name_line).unwrap();
+        let end = at + truth_text[at..].find('\n').unwrap();
+        truth_text.insert_str(
+            end,
+            &format!("\nidle_current_a = {idle}  # assumed: this module's own"),
+        );
+    }
+    std::fs::write(&truth_file, &truth_text).unwrap();
+    let model = model.to_str().unwrap();
+    let own = OwnParams::load(truth_file.to_str().unwrap()).unwrap();
+    let truth = own.params.clone();
+    assert_eq!(truth.motor_of(1).idle_current_a, 0.02);
+    let mut run = HilRun::of_model(model, "square").unwrap();
+    run.robot = Some(MockRobotOptions {
+        own_params: Some(own),
+        ..MockRobotOptions::default()
+    });
+    run.record = rig_daq::daemon::RecordOptions {
+        out_dir: Some(dir.path().to_path_buf()),
+        file_name: Some("run.mcap".into()),
+        virtual_time: Some(true),
+        stream: false,
+        clock_epoch_unix_ns: Some(1_800_000_000_000_000_000),
+        ..rig_daq::daemon::RecordOptions::default()
+    };
+    let out = run_hil(&lossy_mock_diff4(), rig_clock::Clock::virtual_clock(), run).unwrap();
+    let rec = rig_daq::reader::read(&out.summary.files[0]).unwrap();
+    let data = RecordingFit::of_recording(&rec, "run.mcap").unwrap();
+    let start = Params::from_file(Path::new(model)).unwrap();
+    let free: Vec<FreeParameter> = own_idle
+        .iter()
+        .map(|(w, _)| FreeParameter::parse(&format!("wheels.{w}.idle_current_a")).unwrap())
+        .collect();
+    let outcome = fit_recording(&start, &data, &free).unwrap();
+    for v in &outcome.values {
+        let want = get(&truth, &v.name);
+        let rel = (v.value - want) / want;
+        println!(
+            "{}: fitted {:.5} ± {:.1e}, truth {want}, start {} ({:+.2} %)",
+            v.name,
+            v.value,
+            v.sigma.unwrap_or(f64::NAN),
+            v.start,
+            100.0 * rel
+        );
+        assert!(rel.abs() < 0.10, "{}: {:+.1} %", v.name, 100.0 * rel);
+        assert!(v.sigma.is_some_and(|s| s.is_finite() && s > 0.0), "{v:?}");
+    }
+    for (before, after) in outcome.rms_start_a.iter().zip(&outcome.rms_fitted_a) {
+        assert!(after < before, "RMS {before} -> {after} A");
+    }
+}

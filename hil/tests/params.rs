@@ -196,3 +196,65 @@ fn errors_after_multibyte_text_count_characters() {
         "{err}"
     );
 }
+
+/// A drive module's own motor values: applied to its wheel only, range-checked at their line,
+/// and only the ones a module may have of its own.
+#[test]
+fn a_wheel_may_set_its_own_idle_current_and_frictions() {
+    let base = Params::builtin_toml("diff4").unwrap();
+    let own = |lines: &str| {
+        base.replacen(
+            "name = \"M3\"  # rear left\n",
+            &format!("name = \"M3\"  # rear left\n{lines}"),
+            1,
+        )
+    };
+    let text = own(
+        "idle_current_a = 0.2  # assumed: test\nviscous_friction_nm_s_per_rad = 0.05  # assumed: test\n",
+    );
+    let p = Params::from_toml_str(&text, Path::new("d.toml")).unwrap();
+    assert_eq!(p.motor_of(2).idle_current_a, 0.2);
+    assert_eq!(p.motor_of(2).viscous_friction_nm_s_per_rad, 0.05);
+    assert_eq!(
+        p.motor_of(2).coulomb_friction_nm,
+        p.motor.coulomb_friction_nm
+    );
+    for i in [0, 1, 3] {
+        assert_eq!(p.motor_of(i), p.motor, "wheel {i}");
+    }
+    let again = Params::from_toml_str(&p.to_toml().unwrap(), Path::new("again")).unwrap();
+    assert_eq!(p, again);
+
+    let text = own("coulomb_friction_nm = -0.1  # assumed: test\n");
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("coulomb_friction_nm = -0.1"))
+        .unwrap()
+        + 1;
+    let err = Params::from_toml_str(&text, Path::new("d.toml")).unwrap_err();
+    assert!(
+        err.to_string().starts_with(&format!(
+            "d.toml:{line}: wheels[2].coulomb_friction_nm = -0.1"
+        )),
+        "{err}"
+    );
+    // What every module shares (its electrical constants) is not a wheel's.
+    let err = Params::from_toml_str(&own("gear_ratio = 100.0\n"), Path::new("d.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("gear_ratio"), "{err}");
+}
+
+#[test]
+fn two_wheels_with_one_name_are_refused() {
+    let text = Params::builtin_toml("diff4")
+        .unwrap()
+        .replacen("name = \"M3\"", "name = \"M2\"", 1);
+    let err = Params::from_toml_str(&text, Path::new("d.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("two wheels are named \"M2\"") && err.starts_with("d.toml"),
+        "{err}"
+    );
+}

@@ -33,7 +33,8 @@ pub struct Args {
     #[arg(long, value_name = "RUN.mcap", conflicts_with = "report")]
     pub recording: Option<PathBuf>,
     /// Parameters to fit, comma separated, each `name` or `name=lo:hi` (default: the file's
-    /// `assumed` ones that a fit may change).
+    /// `assumed` ones that a fit may change). A drive module's own idle current or gearbox
+    /// friction by its wheel's name: `wheels.M2.idle_current_a`.
     #[arg(long, value_delimiter = ',')]
     pub free: Vec<String>,
     /// Where to write the fitted parameter file (default: `<config>.fitted.toml` in the

@@ -81,3 +81,59 @@ fn fit_recording_writes_a_parameter_file_that_says_what_it_was_fitted_to() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("which the recording fixes"), "{stderr}");
 }
+
+/// Modules that draw differently: targets per wheel, each module's own idle current fitted by
+/// its wheel's name, written into that wheel's entry, and simulated from the written file.
+#[test]
+fn fit_writes_each_modules_own_idle_current_into_its_wheel_entry() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = rig_hil::Params::builtin_toml("diff4")
+        .unwrap()
+        .replace("side_m = 1.0 ", "side_m = 0.4 ");
+    let model = dir.path().join("diff4-short.toml");
+    std::fs::write(&model, &base).unwrap();
+    let targets = dir.path().join("modules.toml");
+    std::fs::write(
+        &targets,
+        "path = \"square\"\n\
+         [[target]]\nconfiguration = \"diff4\"\nsegment = \"straight\"\nwheels = [\"M1\"]\nsteady_a = 0.2\n\
+         [[target]]\nconfiguration = \"diff4\"\nsegment = \"straight\"\nwheels = [\"M2\"]\nsteady_a = 0.14\n",
+    )
+    .unwrap();
+    let fitted = dir.path().join("fitted.toml");
+    let out = run(rig()
+        .args(["fit", "--config"])
+        .arg(&model)
+        .arg("--targets")
+        .arg(&targets)
+        .args([
+            "--free",
+            "wheels.M1.idle_current_a,wheels.M2.idle_current_a",
+        ])
+        .arg("--out")
+        .arg(&fitted));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("wheels.M1.idle_current_a"), "{stdout}");
+    assert_eq!(stdout.matches("| yes |").count(), 2, "{stdout}");
+    let text = std::fs::read_to_string(&fitted).unwrap();
+    // One new line in each of M1's and M2's entries, none elsewhere.
+    assert_eq!(text.lines().count(), base.lines().count() + 2);
+    let back = rig_hil::Params::from_file(&fitted).unwrap();
+    let (m1, m2) = (back.motor_of(0), back.motor_of(1));
+    assert!(
+        m1.idle_current_a > m2.idle_current_a + 0.05,
+        "{m1:?} {m2:?}"
+    );
+    assert_eq!(back.motor_of(2), back.motor, "M3 keeps the shared motor");
+    assert_eq!(back.wheels[0].name, "M1");
+    assert!(back.wheels[0].idle_current_a.is_some() && back.wheels[2].idle_current_a.is_none());
+    // The written file drives `rig simulate`: M1 draws its fitted 0.2 A going straight.
+    let out = run(rig().args(["simulate", "--json", "--config"]).arg(&fitted));
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let straight = |i: usize| json[0]["wheels"][i]["straight"]["steady_current_a"].as_f64();
+    let (s1, s2) = (straight(0).unwrap(), straight(1).unwrap());
+    assert!(
+        (s1 - 0.2).abs() < 0.03 && (s2 - 0.14).abs() < 0.021,
+        "{s1} {s2}"
+    );
+}

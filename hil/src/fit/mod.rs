@@ -52,8 +52,27 @@ pub const FITTABLE: [(&str, Scalar, Scalar); 15] = [
     ("drive.speed_kp_v_s_per_rad", 0.05, 30.0),
 ];
 
-/// The parameter of `params` named `name` (see [`FITTABLE`]), to read or change.
+/// The motor parameters a wheel may have of its own (`wheels.<name>.<key>`, e.g.
+/// `wheels.M2.idle_current_a`): the drive modules are separate boards and servos. Their
+/// default bounds are the shared `motor.<key>`'s in [`FITTABLE`].
+pub const FITTABLE_PER_WHEEL: [&str; 3] = crate::params::WheelMount::OWN_MOTOR_KEYS;
+
+/// `(wheel, key)` of a per-wheel name `wheels.<wheel>.<key>` whose key is one of
+/// [`FITTABLE_PER_WHEEL`].
+fn per_wheel(name: &str) -> Option<(&str, &str)> {
+    let (wheel, key) = name.strip_prefix("wheels.")?.rsplit_once('.')?;
+    (!wheel.is_empty() && FITTABLE_PER_WHEEL.contains(&key)).then_some((wheel, key))
+}
+
+/// The parameter of `params` named `name` (see [`FITTABLE`] and [`FITTABLE_PER_WHEEL`]), to
+/// read or change. A wheel's own motor parameter that the file does not set is set to the
+/// shared `[motor]` value first, which is what that wheel had.
 pub fn field_mut<'a>(params: &'a mut Params, name: &str) -> Option<&'a mut Scalar> {
+    if let Some((wheel, key)) = per_wheel(name) {
+        let shared = *field_mut(params, &format!("motor.{key}"))?;
+        let mount = params.wheels.iter_mut().find(|w| w.name == wheel)?;
+        return Some(mount.own_motor_mut(key)?.get_or_insert(shared));
+    }
     Some(match name {
         "ground.rolling_resistance_coefficient" => {
             &mut params.ground.rolling_resistance_coefficient
@@ -102,11 +121,22 @@ impl FreeParameter {
             Some((n, b)) => (n.trim(), Some(b.trim())),
             None => (spec.trim(), None),
         };
-        let known = || FITTABLE.map(|f| f.0).join(", ");
+        let known = || {
+            let per_wheel = FITTABLE_PER_WHEEL.map(|k| format!("wheels.<wheel>.{k}"));
+            FITTABLE
+                .map(|f| f.0.to_owned())
+                .into_iter()
+                .chain(per_wheel)
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        // A wheel's own motor parameter takes the shared one's bounds.
+        let shared = per_wheel(name).map(|(_, key)| format!("motor.{key}"));
+        let lookup = shared.as_deref().unwrap_or(name);
         let &(_, lo, hi) =
             FITTABLE
                 .iter()
-                .find(|f| f.0 == name)
+                .find(|f| f.0 == lookup)
                 .ok_or_else(|| HilError::UnknownParameter {
                     name: name.to_owned(),
                     known: known(),
@@ -483,11 +513,23 @@ fn solve(
     let mut start = params.clone();
     let mut u0 = DVector::zeros(free.len() + nuisance.len());
     for (i, f) in free.iter().enumerate() {
-        let slot = field_mut(&mut start, &f.name).ok_or_else(|| {
-            HilError::Invalid(format!(
+        let slot = field_mut(&mut start, &f.name).ok_or_else(|| match per_wheel(&f.name) {
+            Some((wheel, _)) => HilError::Invalid(format!(
+                "{}: {} names no wheel of this configuration: it has no wheel {wheel:?} (its \
+                 wheels: {})",
+                params.name,
+                f.name,
+                params
+                    .wheels
+                    .iter()
+                    .map(|w| w.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )),
+            None => HilError::Invalid(format!(
                 "{}: {} does not apply to this configuration (a PWM drive has no speed gain)",
                 params.name, f.name
-            ))
+            )),
         })?;
         u0[i] = f.to_internal(*slot);
         *slot = f.to_value(u0[i]);
@@ -640,44 +682,104 @@ fn check_posed(
 }
 
 /// `text` (a parameter file) with each fitted value on its line, the comment saying
-/// `fitted: <note>`, its σ, and what the line held before. Checks that the result parses.
+/// `fitted: <note>`, its σ, and what the line held before. A wheel's own motor parameter
+/// (`wheels.M2.idle_current_a`) that its `[[wheels]]` entry did not set gets a line of its own
+/// after that entry's last value, saying it was the shared `[motor]` one. Checks that the
+/// result parses.
 pub fn rewrite_params(text: &str, values: &[FittedValue], note: &str) -> Result<String> {
+    let fitted_comment = |v: &FittedValue, old: &str, comment: &str| {
+        let sigma = v
+            .sigma
+            .map_or("σ unknown".into(), |s| format!("± {}", sig(s)));
+        let comment = comment.split("; was ").next().unwrap_or(comment);
+        format!(
+            "{} = {}  # fitted: {note}; {sigma}; was {old} ({})",
+            per_wheel(&v.name).map_or_else(
+                || v.name.rsplit('.').next().unwrap_or(&v.name),
+                |(_, key)| key
+            ),
+            sig(v.value),
+            comment.trim_start_matches("fitted: ")
+        )
+    };
     let mut section = String::new();
-    let mut out = String::with_capacity(text.len() + 200 * values.len());
+    // The `[[wheels]]` entry being read: its name and the output line of its last value.
+    let mut wheel: Option<(String, usize)> = None;
+    let mut lines: Vec<String> = Vec::with_capacity(text.lines().count() + values.len());
+    // Lines to add after an output line, for wheels' own values their entries did not set.
+    let mut added: Vec<(usize, String)> = Vec::new();
     let mut done = vec![false; values.len()];
+    let mut end_wheel = |wheel: &mut Option<(String, usize)>, done: &mut Vec<bool>| {
+        let Some((name, last)) = wheel.take() else {
+            return;
+        };
+        for (i, v) in values.iter().enumerate() {
+            if done[i] || per_wheel(&v.name).is_none_or(|(w, _)| w != name) {
+                continue;
+            }
+            done[i] = true;
+            let key = per_wheel(&v.name).map_or("", |(_, k)| k);
+            added.push((
+                last,
+                fitted_comment(v, &sig(v.start), &format!("the shared [motor] {key}")),
+            ));
+        }
+    };
     for line in text.lines() {
         let t = line.trim();
         if let Some(s) = t.strip_prefix('[').and_then(|s| s.strip_suffix(']')) {
+            end_wheel(&mut wheel, &mut done);
             section = s.trim_matches(['[', ']']).to_owned();
         }
-        let replaced = t.split_once('=').and_then(|(key, rest)| {
-            let name = format!("{section}.{}", key.trim());
-            let i = values.iter().position(|v| v.name == name)?;
+        let (key, rest) = match t.split_once('=') {
+            Some((k, r)) if !t.starts_with('#') => (k.trim(), r),
+            _ => {
+                lines.push(line.to_owned());
+                continue;
+            }
+        };
+        if section == "wheels" {
+            if key == "name" {
+                let value = rest
+                    .split('#')
+                    .next()
+                    .unwrap_or("")
+                    .trim()
+                    .trim_matches('"');
+                wheel = Some((value.to_owned(), lines.len()));
+            } else if let Some((_, last)) = &mut wheel {
+                *last = lines.len();
+            }
+        }
+        let name = match (&wheel, section.as_str()) {
+            (Some((w, _)), "wheels") => format!("wheels.{w}.{key}"),
+            _ => format!("{section}.{key}"),
+        };
+        let replaced = values.iter().position(|v| v.name == name).map(|i| {
             done[i] = true;
-            let v = &values[i];
             let (old, comment) = match rest.split_once('#') {
                 Some((o, c)) => (o.trim(), c.trim()),
                 None => (rest.trim(), ""),
             };
-            let comment = comment.split("; was ").next().unwrap_or(comment);
-            let sigma = v
-                .sigma
-                .map_or("σ unknown".into(), |s| format!("± {}", sig(s)));
-            Some(format!(
-                "{} = {}  # fitted: {note}; {sigma}; was {old} ({})",
-                key.trim(),
-                sig(v.value),
-                comment.trim_start_matches("fitted: ")
-            ))
+            fitted_comment(&values[i], old, comment)
         });
-        out.push_str(replaced.as_deref().unwrap_or(line));
-        out.push('\n');
+        lines.push(replaced.unwrap_or_else(|| line.to_owned()));
     }
+    end_wheel(&mut wheel, &mut done);
     if let Some(i) = done.iter().position(|d| !d) {
         return Err(HilError::Invalid(format!(
             "{} has no line in the parameter file to write the fitted value on",
             values[i].name
         )));
+    }
+    let mut out = String::with_capacity(text.len() + 200 * values.len());
+    for (n, line) in lines.iter().enumerate() {
+        out.push_str(line);
+        out.push('\n');
+        for (_, extra) in added.iter().filter(|(after, _)| *after == n) {
+            out.push_str(extra);
+            out.push('\n');
+        }
     }
     Params::from_toml_str(&out, std::path::Path::new("fitted parameters"))?;
     Ok(out)
