@@ -627,3 +627,26 @@ fn a_mock_rig_whose_modules_differ_is_fitted_back_module_by_module_within_ten_pe
         assert!(after < before, "RMS {before} -> {after} A");
     }
 }
+
+#[test]
+fn a_modules_own_assumed_value_is_free_by_default() {
+    let text = Params::builtin_toml("diff4").unwrap().replacen(
+        "name = \"M3\"  # rear left\n",
+        "name = \"M3\"  # rear left\nidle_current_a = 0.2  # assumed: this module's own\n",
+        1,
+    );
+    let free = fit::assumed_parameters(&text);
+    assert!(
+        free.contains(&"wheels.M3.idle_current_a".to_owned()),
+        "{free:?}"
+    );
+    // Its mounting is not fittable, and the shared ones are still there.
+    assert!(!free.iter().any(|n| n.ends_with(".x_m")), "{free:?}");
+    assert!(
+        free.contains(&"body.yaw_inertia_kg_m2".to_owned()),
+        "{free:?}"
+    );
+    for name in &free {
+        FreeParameter::parse(name).unwrap();
+    }
+}

@@ -181,20 +181,39 @@ impl FreeParameter {
 
 /// The parameters marked `assumed` in a parameter file's text that a fit may change: the
 /// default `--free` set.
+/// A module's own motor value marked `assumed` in its `[[wheels]]` entry counts as
+/// `wheels.<name>.<key>`.
 pub fn assumed_parameters(text: &str) -> Vec<String> {
     let mut section = String::new();
+    let mut wheel = String::new();
     let mut out = Vec::new();
     for line in text.lines() {
         let t = line.trim();
         if let Some(s) = t.strip_prefix('[').and_then(|s| s.strip_suffix(']')) {
             section = s.trim_matches(['[', ']']).to_owned();
+            wheel.clear();
             continue;
         }
         let Some((key, rest)) = t.split_once('=') else {
             continue;
         };
-        let name = format!("{section}.{}", key.trim());
-        if rest.contains("# assumed") && FITTABLE.iter().any(|f| f.0 == name) {
+        let key = key.trim();
+        if section == "wheels" && key == "name" {
+            rest.split('#')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .trim_matches('"')
+                .clone_into(&mut wheel);
+            continue;
+        }
+        let name = if section == "wheels" {
+            format!("wheels.{wheel}.{key}")
+        } else {
+            format!("{section}.{key}")
+        };
+        let fittable = FITTABLE.iter().any(|f| f.0 == name) || per_wheel(&name).is_some();
+        if rest.contains("# assumed") && fittable {
             out.push(name);
         }
     }
