@@ -270,6 +270,44 @@ fn lossy_mock_diff4() -> rig_daq::config::RigConfig {
     rig_daq::config::RigConfig::parse(&text, Path::new("mock-diff4.toml")).unwrap()
 }
 
+/// A HIL run of the short diff4 square (`diff4_text(&[])`, also the fit's start) on the lossy
+/// mock rig, recorded in virtual time to `dir/run.mcap`, whose mock robot has its own parameter
+/// file `truth_text` and is otherwise the default one: 7.5 ms lag, a 0.6 A spike at each
+/// reversal; the modules add ACS712 noise, 40 ppm clock drift and 2 % frame loss. Returns the
+/// mock robot's parameters, the replayed model, the recording and the frames dropped.
+fn mock_rig_recording(
+    dir: &Path,
+    truth_text: &str,
+) -> (Params, Params, rig_daq::reader::Recording, u64) {
+    use rig_hil::mock_robot::{MockRobotOptions, OwnParams};
+    use rig_hil::session::{run_hil, HilRun};
+
+    let model = dir.join("model.toml");
+    let truth_file = dir.join("truth.toml");
+    std::fs::write(&model, diff4_text(&[])).unwrap();
+    std::fs::write(&truth_file, truth_text).unwrap();
+    let model = model.to_str().unwrap();
+    let own = OwnParams::load(truth_file.to_str().unwrap()).unwrap();
+    let truth = own.params.clone();
+    let mut run = HilRun::of_model(model, "square").unwrap();
+    run.robot = Some(MockRobotOptions {
+        own_params: Some(own),
+        ..MockRobotOptions::default()
+    });
+    run.record = rig_daq::daemon::RecordOptions {
+        out_dir: Some(dir.to_path_buf()),
+        file_name: Some("run.mcap".into()),
+        virtual_time: Some(true),
+        stream: false,
+        clock_epoch_unix_ns: Some(1_800_000_000_000_000_000),
+        ..rig_daq::daemon::RecordOptions::default()
+    };
+    let out = run_hil(&lossy_mock_diff4(), rig_clock::Clock::virtual_clock(), run).unwrap();
+    let rec = rig_daq::reader::read(&out.summary.files[0]).unwrap();
+    let start = Params::from_file(Path::new(model)).unwrap();
+    (truth, start, rec, out.summary.drops.total())
+}
+
 /// diff4's file on the short square, with `lines` (`key = value` starts) replaced.
 fn diff4_text(lines: &[(&str, &str)]) -> String {
     let mut text = Params::builtin_toml("diff4")
@@ -285,18 +323,13 @@ fn diff4_text(lines: &[(&str, &str)]) -> String {
 #[test]
 fn a_mock_rig_recording_with_known_parameters_is_fitted_back_within_ten_percent() {
     use rig_hil::fit::{fit_recording, RecordingFit};
-    use rig_hil::mock_robot::{MockRobotOptions, OwnParams};
-    use rig_hil::session::{run_hil, HilRun};
 
     let dir = tempfile::tempdir().unwrap();
     // The replayed model and the fit's start: the shipped diff4. The mock robot: its own file,
     // 22 % more gearbox friction, 20 % less scrub, 25 % more reflected inertia.
-    let model = dir.path().join("model.toml");
-    let truth_file = dir.path().join("truth.toml");
-    std::fs::write(&model, diff4_text(&[])).unwrap();
-    std::fs::write(
-        &truth_file,
-        diff4_text(&[
+    let (truth, start, rec, drops) = mock_rig_recording(
+        dir.path(),
+        &diff4_text(&[
             ("coulomb_friction_nm = 0.09 ", "coulomb_friction_nm = 0.11 "),
             (
                 "lateral_friction_coefficient = 1.5 ",
@@ -307,33 +340,11 @@ fn a_mock_rig_recording_with_known_parameters_is_fitted_back_within_ten_percent(
                 "reflected_inertia_kg_m2 = 0.015 ",
             ),
         ]),
-    )
-    .unwrap();
-    let model = model.to_str().unwrap();
-    let own = OwnParams::load(truth_file.to_str().unwrap()).unwrap();
-    let truth = own.params.clone();
-    let mut run = HilRun::of_model(model, "square").unwrap();
-    // The default mock robot but for its own parameters: 7.5 ms lag, a 0.6 A spike at each
-    // reversal; the modules add ACS712 noise, 40 ppm clock drift and 2 % frame loss.
-    run.robot = Some(MockRobotOptions {
-        own_params: Some(own),
-        ..MockRobotOptions::default()
-    });
-    run.record = rig_daq::daemon::RecordOptions {
-        out_dir: Some(dir.path().to_path_buf()),
-        file_name: Some("run.mcap".into()),
-        virtual_time: Some(true),
-        stream: false,
-        clock_epoch_unix_ns: Some(1_800_000_000_000_000_000),
-        ..rig_daq::daemon::RecordOptions::default()
-    };
-    let out = run_hil(&lossy_mock_diff4(), rig_clock::Clock::virtual_clock(), run).unwrap();
-    assert!(out.summary.drops.total() > 50, "{:?}", out.summary.drops);
-    let rec = rig_daq::reader::read(&out.summary.files[0]).unwrap();
+    );
+    assert!(drops > 50, "{drops}");
     assert!(rec.attachment("mock-robot.toml").is_some());
     let data = RecordingFit::of_recording(&rec, "run.mcap").unwrap();
     assert_eq!(data.configuration, "diff4");
-    let start = Params::from_file(Path::new(model)).unwrap();
     let free: Vec<FreeParameter> = [
         "motor.coulomb_friction_nm",
         "ground.lateral_friction_coefficient",
@@ -562,15 +573,10 @@ fn a_modules_own_fitted_value_gets_a_line_in_its_wheel_entry_and_reads_back() {
 #[test]
 fn a_mock_rig_whose_modules_differ_is_fitted_back_module_by_module_within_ten_percent() {
     use rig_hil::fit::{fit_recording, RecordingFit};
-    use rig_hil::mock_robot::{MockRobotOptions, OwnParams};
-    use rig_hil::session::{run_hil, HilRun};
 
     let dir = tempfile::tempdir().unwrap();
     // The replayed model: the shipped diff4, every module alike. The mock robot: each module
     // with its own idle current, as the source's measured diff4 (M1, M3 above M2, M4).
-    let model = dir.path().join("model.toml");
-    let truth_file = dir.path().join("truth.toml");
-    std::fs::write(&model, diff4_text(&[])).unwrap();
     let own_idle = [("M1", 0.09), ("M2", 0.02), ("M3", 0.08), ("M4", 0.025)];
     let mut truth_text = diff4_text(&[]);
     for (wheel, idle) in own_idle {
@@ -582,28 +588,9 @@ fn a_mock_rig_whose_modules_differ_is_fitted_back_module_by_module_within_ten_pe
             &format!("\nidle_current_a = {idle}  # assumed: this module's own"),
         );
     }
-    std::fs::write(&truth_file, &truth_text).unwrap();
-    let model = model.to_str().unwrap();
-    let own = OwnParams::load(truth_file.to_str().unwrap()).unwrap();
-    let truth = own.params.clone();
+    let (truth, start, rec, _) = mock_rig_recording(dir.path(), &truth_text);
     assert_eq!(truth.motor_of(1).idle_current_a, 0.02);
-    let mut run = HilRun::of_model(model, "square").unwrap();
-    run.robot = Some(MockRobotOptions {
-        own_params: Some(own),
-        ..MockRobotOptions::default()
-    });
-    run.record = rig_daq::daemon::RecordOptions {
-        out_dir: Some(dir.path().to_path_buf()),
-        file_name: Some("run.mcap".into()),
-        virtual_time: Some(true),
-        stream: false,
-        clock_epoch_unix_ns: Some(1_800_000_000_000_000_000),
-        ..rig_daq::daemon::RecordOptions::default()
-    };
-    let out = run_hil(&lossy_mock_diff4(), rig_clock::Clock::virtual_clock(), run).unwrap();
-    let rec = rig_daq::reader::read(&out.summary.files[0]).unwrap();
     let data = RecordingFit::of_recording(&rec, "run.mcap").unwrap();
-    let start = Params::from_file(Path::new(model)).unwrap();
     let free: Vec<FreeParameter> = own_idle
         .iter()
         .map(|(w, _)| FreeParameter::parse(&format!("wheels.{w}.idle_current_a")).unwrap())

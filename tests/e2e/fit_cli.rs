@@ -4,15 +4,21 @@
 use crate::hil_cli::file_of;
 use crate::util::{repo, rig, run};
 
+/// diff4 on the short square (0.4 m sides, which keeps a fit's model runs quick), written to
+/// `dir/diff4-short.toml`: the file's path and its text.
+fn short_diff4(dir: &std::path::Path) -> (std::path::PathBuf, String) {
+    let text = rig_hil::Params::builtin_toml("diff4")
+        .unwrap()
+        .replace("side_m = 1.0 ", "side_m = 0.4 ");
+    let path = dir.join("diff4-short.toml");
+    std::fs::write(&path, &text).unwrap();
+    (path, text)
+}
+
 #[test]
 fn fit_recording_writes_a_parameter_file_that_says_what_it_was_fitted_to() {
     let dir = tempfile::tempdir().unwrap();
-    // The short square (0.4 m sides) keeps the fit's model runs quick.
-    let base = rig_hil::Params::builtin_toml("diff4")
-        .unwrap()
-        .replace("side_m = 1.0 ", "side_m = 0.4 ");
-    let model = dir.path().join("diff4-short.toml");
-    std::fs::write(&model, &base).unwrap();
+    let (model, base) = short_diff4(dir.path());
     let truth = dir.path().join("truth.toml");
     std::fs::write(
         &truth,
@@ -87,11 +93,7 @@ fn fit_recording_writes_a_parameter_file_that_says_what_it_was_fitted_to() {
 #[test]
 fn fit_writes_each_modules_own_idle_current_into_its_wheel_entry() {
     let dir = tempfile::tempdir().unwrap();
-    let base = rig_hil::Params::builtin_toml("diff4")
-        .unwrap()
-        .replace("side_m = 1.0 ", "side_m = 0.4 ");
-    let model = dir.path().join("diff4-short.toml");
-    std::fs::write(&model, &base).unwrap();
+    let (model, base) = short_diff4(dir.path());
     let targets = dir.path().join("modules.toml");
     std::fs::write(
         &targets,
