@@ -308,6 +308,24 @@ fn mock_rig_recording(
     (truth, start, rec, out.summary.drops.total())
 }
 
+/// Every fitted value within 10 % of `truth`'s, each with a finite, positive uncertainty.
+fn assert_within_ten_percent(values: &[fit::FittedValue], truth: &Params) {
+    for v in values {
+        let want = get(truth, &v.name);
+        let rel = (v.value - want) / want;
+        println!(
+            "{}: fitted {:.6} ± {:.1e}, truth {want}, start {} ({:+.2} %)",
+            v.name,
+            v.value,
+            v.sigma.unwrap_or(f64::NAN),
+            v.start,
+            100.0 * rel
+        );
+        assert!(rel.abs() < 0.10, "{}: {:+.1} %", v.name, 100.0 * rel);
+        assert!(v.sigma.is_some_and(|s| s.is_finite() && s > 0.0), "{v:?}");
+    }
+}
+
 /// diff4's file on the short square, with `lines` (`key = value` starts) replaced.
 fn diff4_text(lines: &[(&str, &str)]) -> String {
     let mut text = Params::builtin_toml("diff4")
@@ -362,21 +380,11 @@ fn a_mock_rig_recording_with_known_parameters_is_fitted_back_within_ten_percent(
         outcome.rms_start_a,
         outcome.rms_fitted_a
     );
+    assert_within_ten_percent(&outcome.values, &truth);
     for v in &outcome.values {
-        let want = get(&truth, &v.name);
-        let rel = (v.value - want) / want;
-        println!(
-            "{}: fitted {:.6} ± {:.1e}, truth {want}, start {} ({:+.2} %)",
-            v.name,
-            v.value,
-            v.sigma.unwrap_or(f64::NAN),
-            v.start,
-            100.0 * rel
-        );
-        assert!(rel.abs() < 0.10, "{}: {:+.1} %", v.name, 100.0 * rel);
         // The start was off by 20-25 %: the fit moved.
+        let want = get(&truth, &v.name);
         assert!((v.start - want).abs() / want > 0.15, "{}", v.name);
-        assert!(v.sigma.is_some_and(|s| s.is_finite() && s > 0.0), "{v:?}");
     }
     // The injected 7.5 ms and what the chain adds (under 4 ms, hil/tests/lockstep.rs).
     assert!(
@@ -596,20 +604,7 @@ fn a_mock_rig_whose_modules_differ_is_fitted_back_module_by_module_within_ten_pe
         .map(|(w, _)| FreeParameter::parse(&format!("wheels.{w}.idle_current_a")).unwrap())
         .collect();
     let outcome = fit_recording(&start, &data, &free).unwrap();
-    for v in &outcome.values {
-        let want = get(&truth, &v.name);
-        let rel = (v.value - want) / want;
-        println!(
-            "{}: fitted {:.5} ± {:.1e}, truth {want}, start {} ({:+.2} %)",
-            v.name,
-            v.value,
-            v.sigma.unwrap_or(f64::NAN),
-            v.start,
-            100.0 * rel
-        );
-        assert!(rel.abs() < 0.10, "{}: {:+.1} %", v.name, 100.0 * rel);
-        assert!(v.sigma.is_some_and(|s| s.is_finite() && s > 0.0), "{v:?}");
-    }
+    assert_within_ten_percent(&outcome.values, &truth);
     for (before, after) in outcome.rms_start_a.iter().zip(&outcome.rms_fitted_a) {
         assert!(after < before, "RMS {before} -> {after} A");
     }
