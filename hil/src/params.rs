@@ -332,6 +332,22 @@ impl Params {
             },
             other => other,
         })?;
+        // A fit names a wheel's own parameters by the wheel's name, so names must differ.
+        if let Some(i) = (0..params.wheels.len()).find(|&i| {
+            params.wheels[..i]
+                .iter()
+                .any(|b| b.name == params.wheels[i].name)
+        }) {
+            return Err(HilError::ParamsSyntax {
+                path: origin.to_owned(),
+                line: field_line(text, &format!("wheels[{i}].name")),
+                column: 1,
+                message: format!(
+                    "a second wheel named {:?}: each wheel needs a name of its own",
+                    params.wheels[i].name
+                ),
+            });
+        }
         Ok(params)
     }
 
@@ -635,19 +651,6 @@ impl Params {
                     check(&name(key), v, v >= 0.0, nonneg)?;
                 }
             }
-        }
-        if let Some(twice) = self
-            .wheels
-            .iter()
-            .enumerate()
-            .find(|(i, a)| self.wheels[..*i].iter().any(|b| b.name == a.name))
-            .map(|(_, a)| &a.name)
-        {
-            return Err(HilError::Invalid(format!(
-                "{}: two wheels are named {twice:?}: each needs a name of its own (a fit names \
-                 a wheel's own parameters by it)",
-                origin.display(),
-            )));
         }
         let m = &self.motor;
         for (field, value) in [

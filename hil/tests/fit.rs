@@ -579,6 +579,31 @@ fn a_modules_own_fitted_value_gets_a_line_in_its_wheel_entry_and_reads_back() {
 }
 
 #[test]
+fn a_modules_own_value_written_before_its_name_is_rewritten_in_place() {
+    // TOML lets `name` come last in a wheel entry: M2's own idle current stands above it.
+    let text = Params::builtin_toml("diff4").unwrap().replacen(
+        "[[wheels]]\nname = \"M2\"  # front right\n",
+        "[[wheels]]\nidle_current_a = 0.05  # assumed: this module's own\nname = \"M2\"  # front right\n",
+        1,
+    );
+    let values = [fit::FittedValue {
+        name: "wheels.M2.idle_current_a".into(),
+        start: 0.05,
+        value: 0.0712,
+        sigma: Some(0.003),
+        lo: 0.0,
+        hi: 0.5,
+    }];
+    let out = fit::rewrite_params(&text, &values, "run.mcap").unwrap();
+    assert_eq!(out.lines().count(), text.lines().count());
+    assert!(out.contains(
+        "idle_current_a = 0.0712  # fitted: run.mcap; ± 0.003; was 0.05 (assumed: this module's own)\nname = \"M2\""
+    ), "{out}");
+    let back = Params::from_toml_str(&out, Path::new("x")).unwrap();
+    assert_eq!(back.motor_of(1).idle_current_a, 0.0712);
+}
+
+#[test]
 fn a_mock_rig_whose_modules_differ_is_fitted_back_module_by_module_within_ten_percent() {
     use rig_hil::fit::{fit_recording, RecordingFit};
 
@@ -631,4 +656,18 @@ fn a_modules_own_assumed_value_is_free_by_default() {
     for name in &free {
         FreeParameter::parse(name).unwrap();
     }
+}
+
+#[test]
+fn the_default_mock_robots_extra_friction_covers_each_modules_own() {
+    let mut model = short("diff4");
+    diff4_modules_apart(&mut model);
+    let truth = rig_hil::mock_robot::MockRobotOptions::default().true_params(&model);
+    // 20 % more on every friction, a module's own included; idle currents untouched.
+    assert!((truth.motor_of(1).coulomb_friction_nm - 1.2 * 0.06).abs() < 1e-12);
+    assert!(
+        (truth.motor_of(0).coulomb_friction_nm - 1.2 * model.motor.coulomb_friction_nm).abs()
+            < 1e-12
+    );
+    assert_eq!(truth.motor_of(1).idle_current_a, 0.03);
 }

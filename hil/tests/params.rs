@@ -250,11 +250,17 @@ fn two_wheels_with_one_name_are_refused() {
     let text = Params::builtin_toml("diff4")
         .unwrap()
         .replacen("name = \"M3\"", "name = \"M2\"", 1);
+    // Pointed at the second one's line.
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("name = \"M2\"  # rear left"))
+        .unwrap()
+        + 1;
     let err = Params::from_toml_str(&text, Path::new("d.toml"))
         .unwrap_err()
         .to_string();
-    assert!(
-        err.contains("two wheels are named \"M2\"") && err.starts_with("d.toml"),
-        "{err}"
+    assert_eq!(
+        err,
+        format!("d.toml:{line}:1: a second wheel named \"M2\": each wheel needs a name of its own"),
     );
 }

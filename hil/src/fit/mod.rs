@@ -181,6 +181,7 @@ impl FreeParameter {
 
 /// The parameters marked `assumed` in a parameter file's text that a fit may change: the
 /// default `--free` set.
+///
 /// A module's own motor value marked `assumed` in its `[[wheels]]` entry counts as
 /// `wheels.<name>.<key>`.
 pub fn assumed_parameters(text: &str) -> Vec<String> {
@@ -534,8 +535,7 @@ fn solve(
     for (i, f) in free.iter().enumerate() {
         let slot = field_mut(&mut start, &f.name).ok_or_else(|| match per_wheel(&f.name) {
             Some((wheel, _)) => HilError::Invalid(format!(
-                "{}: {} names no wheel of this configuration: it has no wheel {wheel:?} (its \
-                 wheels: {})",
+                "{}: {}: there is no wheel {wheel:?} (its wheels: {})",
                 params.name,
                 f.name,
                 params
@@ -706,85 +706,89 @@ fn check_posed(
 /// after that entry's last value, saying it was the shared `[motor]` one. Checks that the
 /// result parses.
 pub fn rewrite_params(text: &str, values: &[FittedValue], note: &str) -> Result<String> {
-    let fitted_comment = |v: &FittedValue, old: &str, comment: &str| {
+    let fitted_line = |v: &FittedValue, key: &str, old: &str, comment: &str| {
         let sigma = v
             .sigma
             .map_or("σ unknown".into(), |s| format!("± {}", sig(s)));
         let comment = comment.split("; was ").next().unwrap_or(comment);
         format!(
-            "{} = {}  # fitted: {note}; {sigma}; was {old} ({})",
-            per_wheel(&v.name).map_or_else(
-                || v.name.rsplit('.').next().unwrap_or(&v.name),
-                |(_, key)| key
-            ),
+            "{key} = {}  # fitted: {note}; {sigma}; was {old} ({})",
             sig(v.value),
             comment.trim_start_matches("fitted: ")
         )
     };
-    let mut section = String::new();
-    // The `[[wheels]]` entry being read: its name and the output line of its last value.
-    let mut wheel: Option<(String, usize)> = None;
-    let mut lines: Vec<String> = Vec::with_capacity(text.lines().count() + values.len());
-    // Lines to add after an output line, for wheels' own values their entries did not set.
+    // The fitted line for `key = rest` if `name` is fitted.
+    let rewritten = |name: &str, key: &str, rest: &str, done: &mut [bool]| {
+        let i = values.iter().position(|v| v.name == name)?;
+        done[i] = true;
+        let (old, comment) = match rest.split_once('#') {
+            Some((o, c)) => (o.trim(), c.trim()),
+            None => (rest.trim(), ""),
+        };
+        Some(fitted_line(&values[i], key, old, comment))
+    };
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    // Lines to add after an input line: wheels' own values their entries did not set.
     let mut added: Vec<(usize, String)> = Vec::new();
     let mut done = vec![false; values.len()];
-    let mut end_wheel = |wheel: &mut Option<(String, usize)>, done: &mut Vec<bool>| {
-        let Some((name, last)) = wheel.take() else {
+    let mut section = String::new();
+    // The `[[wheels]]` entry being read: its value lines `(line, key, rest)`, and its name once
+    // seen (TOML lets it come after the others).
+    let mut entry: Vec<(usize, String, String)> = Vec::new();
+    let mut entry_name: Option<String> = None;
+    let mut end_entry = |entry: &mut Vec<(usize, String, String)>,
+                         entry_name: &mut Option<String>,
+                         lines: &mut Vec<String>,
+                         done: &mut Vec<bool>| {
+        let Some(wheel) = entry_name.take() else {
+            entry.clear();
             return;
         };
+        for (n, key, rest) in entry.iter() {
+            if let Some(line) = rewritten(&format!("wheels.{wheel}.{key}"), key, rest, done) {
+                lines[*n] = line;
+            }
+        }
+        let last = entry.last().map_or(0, |(n, _, _)| *n);
         for (i, v) in values.iter().enumerate() {
-            if done[i] || per_wheel(&v.name).is_none_or(|(w, _)| w != name) {
-                continue;
+            match per_wheel(&v.name) {
+                Some((w, key)) if !done[i] && w == wheel => {
+                    done[i] = true;
+                    let origin = format!("the shared [motor] {key}");
+                    added.push((last, fitted_line(v, key, &sig(v.start), &origin)));
+                }
+                _ => {}
             }
-            done[i] = true;
-            let key = per_wheel(&v.name).map_or("", |(_, k)| k);
-            added.push((
-                last,
-                fitted_comment(v, &sig(v.start), &format!("the shared [motor] {key}")),
-            ));
         }
+        entry.clear();
     };
-    for line in text.lines() {
-        let t = line.trim();
+    for n in 0..lines.len() {
+        let t = lines[n].trim().to_owned();
         if let Some(s) = t.strip_prefix('[').and_then(|s| s.strip_suffix(']')) {
-            end_wheel(&mut wheel, &mut done);
+            end_entry(&mut entry, &mut entry_name, &mut lines, &mut done);
             section = s.trim_matches(['[', ']']).to_owned();
+            continue;
         }
-        let (key, rest) = match t.split_once('=') {
-            Some((k, r)) if !t.starts_with('#') => (k.trim(), r),
-            _ => {
-                lines.push(line.to_owned());
-                continue;
-            }
+        let Some((key, rest)) = t.split_once('=').filter(|_| !t.starts_with('#')) else {
+            continue;
         };
+        let key = key.trim();
         if section == "wheels" {
             if key == "name" {
-                let value = rest
+                let name = rest
                     .split('#')
                     .next()
                     .unwrap_or("")
                     .trim()
                     .trim_matches('"');
-                wheel = Some((value.to_owned(), lines.len()));
-            } else if let Some((_, last)) = &mut wheel {
-                *last = lines.len();
+                entry_name = Some(name.to_owned());
             }
+            entry.push((n, key.to_owned(), rest.to_owned()));
+        } else if let Some(line) = rewritten(&format!("{section}.{key}"), key, rest, &mut done) {
+            lines[n] = line;
         }
-        let name = match (&wheel, section.as_str()) {
-            (Some((w, _)), "wheels") => format!("wheels.{w}.{key}"),
-            _ => format!("{section}.{key}"),
-        };
-        let replaced = values.iter().position(|v| v.name == name).map(|i| {
-            done[i] = true;
-            let (old, comment) = match rest.split_once('#') {
-                Some((o, c)) => (o.trim(), c.trim()),
-                None => (rest.trim(), ""),
-            };
-            fitted_comment(&values[i], old, comment)
-        });
-        lines.push(replaced.unwrap_or_else(|| line.to_owned()));
     }
-    end_wheel(&mut wheel, &mut done);
+    end_entry(&mut entry, &mut entry_name, &mut lines, &mut done);
     if let Some(i) = done.iter().position(|d| !d) {
         return Err(HilError::Invalid(format!(
             "{} has no line in the parameter file to write the fitted value on",
