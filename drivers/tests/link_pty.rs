@@ -156,6 +156,26 @@ fn round_trips_with_the_mock_module_over_a_pty() {
 }
 
 #[test]
+fn what_the_host_wrote_before_the_stop_is_still_read() {
+    // A host's last STOP_ALL, then the module stopped (SIGTERM, `--seconds`) before its loop
+    // came round: the frames already written are taken in and counted, not left unread.
+    let (mut master, mut slave, _path) = pty();
+    let mut bytes = wire(&Message::StopAll, 0x7F);
+    bytes.extend(wire(&Message::StopAll, 2));
+    bytes.extend(wire(&Message::StopAll, 3)); // another module's: received, not counted
+    slave.write_all(&bytes).expect("write");
+    let clock = Clock::monotonic();
+    let stop = AtomicBool::new(true);
+    let config = ModuleConfig {
+        id: 2,
+        ..ModuleConfig::default()
+    };
+    let mut module = MockModule::new(config, clock.clone()).expect("module");
+    let stats = serve_serial(&mut module, &mut master, &clock, &stop).expect("serve");
+    assert_eq!((stats.frames_received, stats.stops_received), (3, 2));
+}
+
+#[test]
 fn garbage_between_frames_is_skipped_and_counted_and_nothing_after_it_is_lost() {
     let (mut master, _slave, path) = pty();
     let clock = Clock::monotonic();

@@ -3,12 +3,11 @@
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::Context;
 use rig_clock::Clock;
+use rig_daq::daemon::{SignalGuard, StopFlag};
 use rig_drivers::dynamixel::timing;
 use rig_drivers::mock::dynamixel::{MockChain, Pacing, ServoConfig};
 use rig_drivers::mock::module::serve::{serve_serial, Pty};
@@ -76,7 +75,7 @@ pub struct DynamixelArgs {
     /// bit in every answer) so that Reboot can be tried; comma-separated IDs.
     #[arg(long, value_delimiter = ',')]
     pub overload: Vec<u8>,
-    /// Stop after this many seconds (default: run until killed).
+    /// Stop after this many seconds (default: until SIGINT or SIGTERM).
     #[arg(long)]
     pub seconds: Option<f64>,
 }
@@ -177,7 +176,8 @@ pub struct ModuleArgs {
     /// started again with the same `--link` is the same port plugged back.
     #[arg(long)]
     pub link: Option<std::path::PathBuf>,
-    /// Stop after this many seconds (default: run until killed).
+    /// Stop after this many seconds (default: until SIGINT or SIGTERM, which end it as cleanly:
+    /// what the host already sent is still read, and the counts are printed).
     #[arg(long)]
     pub seconds: Option<f64>,
     /// Departures from docs/protocol.md to play, comma-separated, so `rig check-module` can be
@@ -278,23 +278,27 @@ fn meter(args: &MeterArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// A stop flag raised after `seconds`, if given.
-fn stop_after(seconds: Option<f64>) -> anyhow::Result<Arc<AtomicBool>> {
-    let stop = Arc::new(AtomicBool::new(false));
+/// A stop flag raised after `seconds`, if given, and by SIGINT or SIGTERM while the guard lives:
+/// a mock stopped either way ends its loop and prints what it counted.
+fn stop_after(seconds: Option<f64>) -> anyhow::Result<(StopFlag, SignalGuard)> {
+    let stop = StopFlag::new();
+    let guard = SignalGuard::install(stop.clone()).context("cannot install signal handlers")?;
     if let Some(s) = seconds {
-        let stop = Arc::clone(&stop);
+        let stop = stop.clone();
         let d = Duration::try_from_secs_f64(s.max(0.0))
             .map_err(|_| anyhow::anyhow!("--seconds {s} is not a duration rig can wait"))?;
         std::thread::spawn(move || {
             std::thread::sleep(d);
-            stop.store(true, Ordering::Relaxed);
+            stop.raise();
         });
     }
-    Ok(stop)
+    Ok((stop, guard))
 }
 
 fn dynamixel(args: &DynamixelArgs) -> anyhow::Result<ExitCode> {
     let servos = args.servos()?;
+    // Before the path is printed: a signal from whoever read it ends the chain cleanly.
+    let (stop, _signals) = stop_after(args.seconds)?;
     let pacing = if args.unpaced {
         Pacing::Instant
     } else {
@@ -322,8 +326,7 @@ fn dynamixel(args: &DynamixelArgs) -> anyhow::Result<ExitCode> {
         args.baud,
         if args.unpaced { ", unpaced" } else { "" }
     );
-    let stop = stop_after(args.seconds)?;
-    while !stop.load(Ordering::Relaxed) {
+    while !stop.is_raised() {
         if let Some(e) = chain.host_error() {
             anyhow::bail!("the mock chain stopped: {e}");
         }
@@ -342,6 +345,8 @@ fn module(args: &ModuleArgs) -> anyhow::Result<ExitCode> {
     let mut module =
         MockModule::new(args.config(), clock.clone()).context("building the mock module")?;
     let mut pty = Pty::open().context("opening a pseudo-terminal")?;
+    // Before the path is printed: a signal from whoever read it ends the module cleanly.
+    let (stop, _signals) = stop_after(args.seconds)?;
     let shown = match &args.link {
         Some(link) => {
             match std::fs::remove_file(link) {
@@ -361,14 +366,13 @@ fn module(args: &ModuleArgs) -> anyhow::Result<ExitCode> {
         "rig: mock module {} serving on {shown} at {} baud; point rig at that path",
         args.id, args.baud
     );
-    let stop = stop_after(args.seconds)?;
     if args.realtime {
-        // After the timer thread exists, so only the serving thread runs SCHED_FIFO; below
-        // the host's tick thread (80), which must win a shared core.
+        // After the timer and signal threads exist, so only the serving thread runs
+        // SCHED_FIFO; below the host's tick thread (80), which must win a shared core.
         let grant = rig_daq::scheduler::request_realtime(70);
         tracing::info!(?grant, "realtime");
     }
-    let served = serve_serial(&mut module, &mut pty.master, &clock, &stop);
+    let served = serve_serial(&mut module, &mut pty.master, &clock, stop.as_atomic());
     // The name goes before the device, as an unplugged adapter's does: a host reopening it
     // never finds a PTY that is not this module's.
     if let Some(link) = &args.link {

@@ -1,4 +1,5 @@
-//! `rig demo`, `rig check-config`, and `rig record` refusing what it cannot open.
+//! `rig demo`, `rig check-config`, `rig record` refusing what it cannot open, and the mocks
+//! ending on a signal.
 
 use crate::util::{repo, rig, run};
 
@@ -159,4 +160,54 @@ fn check_config_shows_a_calibration_file_by_its_absolute_path() {
         )),
         "{stdout}"
     );
+}
+
+/// Starts `rig mock <what> --pty`, waits for the path it prints, sends `signal` and returns what
+/// it wrote to stderr, with its exit status.
+fn mock_stopped_by(what: &str, signal: libc::c_int) -> (std::process::ExitStatus, String) {
+    use std::io::{BufRead, BufReader, Read};
+    use std::process::Stdio;
+    let mut child = rig()
+        .args(["mock", what, "--pty"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    assert!(line.starts_with("/dev/"), "{what} printed {line:?}");
+    let pid = libc::pid_t::try_from(child.id()).unwrap();
+    // SAFETY: kill(2) on our own child's pid with a valid signal number.
+    assert_eq!(unsafe { libc::kill(pid, signal) }, 0);
+    let status = crate::util::wait_with_timeout(&mut child, std::time::Duration::from_secs(10));
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    (status, err)
+}
+
+#[test]
+fn the_mock_module_and_chain_end_on_sigterm_or_sigint_with_their_counts() {
+    // Ctrl-C or SIGTERM from a script ends a mock as cleanly as its `--seconds`: exit 0 and
+    // the counts, which tests (hil_lockstep) and a person at the bench read.
+    for signal in [libc::SIGTERM, libc::SIGINT] {
+        let (status, err) = mock_stopped_by("module", signal);
+        assert_eq!(status.code(), Some(0), "{err}");
+        assert!(
+            err.contains("rig: mock module done: 0 frames sent, 0 received, 0 writes failed, 0 STOP_ALL received"),
+            "{err}"
+        );
+        let (status, err) = mock_stopped_by("dynamixel", signal);
+        assert_eq!(status.code(), Some(0), "{err}");
+        assert!(
+            err.contains("rig: mock Dynamixel chain done: 0 instruction packets, 0 CRC errors"),
+            "{err}"
+        );
+    }
 }

@@ -12,7 +12,7 @@ use rig_daq::reader::{self, Recording};
 use rig_daq::sample::{Quantity, Sample, Topic};
 
 use crate::hil_cli::file_of;
-use crate::util::{rig, wait_with_timeout};
+use crate::util::{rig, sigterm, wait_with_timeout};
 
 /// Wire speed of the modules and of the host's ports. At 1 Mbaud a `COMMAND` takes 0.12 ms on
 /// the wire and a `SAMPLE` 0.19 ms, so a sample taken midway between two commands is back well
@@ -66,8 +66,13 @@ impl PtyModule {
         PtyModule { child, path }
     }
 
-    /// Wait for it to end (its `--seconds`) and return what it wrote to stderr.
+    /// End it with SIGTERM (it still reads what the host wrote before) and return what it
+    /// wrote to stderr.
     fn finish(mut self) -> String {
+        // A module already gone (killed by the test) is not signalled: its pid may be reused.
+        if self.child.try_wait().unwrap().is_none() {
+            sigterm(&self.child);
+        }
         wait_with_timeout(&mut self.child, Duration::from_secs(30));
         let mut err = String::new();
         use std::io::Read;

@@ -28,6 +28,11 @@ impl StopFlag {
         self.stop.load(Ordering::Acquire)
     }
 
+    /// The flag itself, for a loop that polls a plain `&AtomicBool` (the mock devices' servers).
+    pub fn as_atomic(&self) -> &AtomicBool {
+        &self.stop
+    }
+
     /// The signal number that raised it, if a signal did.
     pub fn signal(&self) -> Option<i32> {
         match self.signal.load(Ordering::Acquire) {
@@ -85,11 +90,11 @@ impl SignalGuard {
                     loop {
                         tokio::select! {
                             _ = int.recv() => {
-                                tracing::info!("SIGINT: finishing the recording");
+                                tracing::info!("SIGINT: stopping cleanly");
                                 flag.raise_by(libc::SIGINT);
                             }
                             _ = term.recv() => {
-                                tracing::info!("SIGTERM: finishing the recording");
+                                tracing::info!("SIGTERM: stopping cleanly");
                                 flag.raise_by(libc::SIGTERM);
                             }
                             _ = &mut done => return,

@@ -429,10 +429,10 @@ impl Flood {
 
 /// Serve `module` on an open port (a UART or a PTY master) in real time on `clock` until `stop`
 /// is set, paced to `config.baud` both ways (a PTY ignores the baud rate): a received frame is
-/// handled, and a sent one handed over, when its last byte would have crossed the wire. On stop it waits up to
-/// 1 s for the peer to drain what was written, since closing early would cost the peer its
-/// unread bytes. The wire faults of the configuration (`garbage_ms`, `flood_ms`) are played
-/// here.
+/// handled, and a sent one handed over, when its last byte would have crossed the wire. On stop
+/// it still reads what the peer had written (for up to 100 ms), then waits up to 1 s for the
+/// peer to drain what was written, since closing early would cost the peer its unread bytes.
+/// The wire faults of the configuration (`garbage_ms`, `flood_ms`) are played here.
 pub fn serve_serial<P: Plant>(
     module: &mut MockModule<P>,
     port: &mut dyn SerialPort,
@@ -469,8 +469,14 @@ pub fn serve_serial<P: Plant>(
     };
     let mut garbage = Vec::new();
     let mut bad_frames = 0u64;
-    while !stop.load(Ordering::Relaxed) {
+    // Once stopped, what the peer already wrote is still read (a host's last STOP_ALL, sent
+    // just before the stop): the loop goes on without waiting until a read finds nothing.
+    let mut stopping: Option<Duration> = None;
+    loop {
         let now = clock.now();
+        if stopping.is_none() && stop.load(Ordering::Relaxed) {
+            stopping = Some(now + Duration::from_millis(100));
+        }
         let flooding = flood
             .as_ref()
             .is_some_and(|f| f.window.contains(stream_t0, now) || f.mid_frame());
@@ -480,8 +486,16 @@ pub fn serve_serial<P: Plant>(
             .map(|e| e.saturating_sub(now))
             .fold(Duration::from_millis(2), Duration::min);
         // A flood writes between reads without waiting for them.
-        let _ = port.set_timeout(if flooding { Duration::ZERO } else { wait });
-        match port.read(&mut rx) {
+        let _ = port.set_timeout(if flooding || stopping.is_some() {
+            Duration::ZERO
+        } else {
+            wait
+        });
+        let read = port.read(&mut rx);
+        if stopping.is_some_and(|end| now >= end || !matches!(read, Ok(n) if n > 0)) {
+            break;
+        }
+        match read {
             Ok(n) => {
                 // A PTY delivers at once; a UART only when the last bit is in.
                 rx_free = rx_free.max(clock.now()) + c.wire_time(n);
