@@ -9,6 +9,11 @@
 # script with libFuzzer's reproducer in fuzz/artifacts/<target>/; copy it to
 # fuzz/regressions/<target>/ once fixed, where `cargo test --test fuzz_regressions` replays it on
 # stable. Prints one line per target: runs, executions per second, corpus size.
+#
+# RIG_FUZZ_SANITIZER (default address) is cargo fuzz's --sanitizer. CI sets none: the targets'
+# paths are safe Rust but for one flock(2), the build is a minute shorter (223 against 280 s) and
+# a 15 s run tries several times more inputs; panics, aborts, hangs and memory blow-ups are
+# caught either way (docs/reliability.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -22,15 +27,16 @@ fi
 rustup run nightly rustc --version >/dev/null 2>&1 || rustup toolchain install nightly --profile minimal
 command -v cargo-fuzz >/dev/null 2>&1 || cargo install cargo-fuzz --locked
 
+sanitizer=${RIG_FUZZ_SANITIZER:-address}
 cd fuzz
-cargo +nightly fuzz build -O
+cargo +nightly fuzz build -O --sanitizer "$sanitizer"
 for t in "${targets[@]}"; do
     # The corpus this run adds to stays out of git: fuzz/corpus/ holds the seeds, the run's
     # finds go to target/ (cargo fuzz's first corpus folder is where new inputs are written).
     work="target/corpus/$t"
     mkdir -p "$work" "artifacts/$t"
     log="target/fuzz-$t.log"
-    if ! cargo +nightly fuzz run -O "$t" "$work" "corpus/$t" -- \
+    if ! cargo +nightly fuzz run -O --sanitizer "$sanitizer" "$t" "$work" "corpus/$t" -- \
         -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
         >"$log" 2>&1; then
         echo "fuzz: $t failed; the reproducer is in fuzz/artifacts/$t/:" >&2
