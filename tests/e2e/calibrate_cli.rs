@@ -6,7 +6,7 @@
 //! the bench's probe file), and read by sigrok's `demo` driver (whose values define the
 //! current the bench is set to).
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::os::fd::{FromRawFd, OwnedFd};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use rig_daq::calibration::CalibrationFile;
 use rig_daq::sample::{Quantity, Topic};
 
-use super::util::{repo, rig, wait_with_timeout};
+use super::util::{repo, rig, spawn_announced, wait_with_timeout};
 
 const GAIN: f64 = 1.025;
 const OFFSET_A: f64 = 0.06;
@@ -344,21 +344,15 @@ fn a_person_types_readings_through_a_terminal_with_units_typos_undo_and_empty_li
 
 /// Start `rig mock meter` and return it with the first line it prints (its address).
 fn mock_meter(args: &[&str], probe: &Path) -> (Child, String) {
-    let mut child = rig()
-        .args(["mock", "meter"])
-        .args(args)
-        .arg("--probe")
-        .arg(probe)
-        .args(["--seconds", "60"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    (child, line.trim().to_string())
+    spawn_announced(
+        rig()
+            .args(["mock", "meter"])
+            .args(args)
+            .arg("--probe")
+            .arg(probe)
+            .args(["--seconds", "60"])
+            .stderr(Stdio::null()),
+    )
 }
 
 fn calibrate_against_meter(reference: &str, dir: &Path, probe: &Path) -> serde_json::Value {

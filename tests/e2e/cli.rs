@@ -165,19 +165,13 @@ fn check_config_shows_a_calibration_file_by_its_absolute_path() {
 /// Starts `rig mock <what> --pty`, waits for the path it prints, sends `signal` and returns what
 /// it wrote to stderr, with its exit status.
 fn mock_stopped_by(what: &str, signal: libc::c_int) -> (std::process::ExitStatus, String) {
-    use std::io::{BufRead, BufReader, Read};
-    use std::process::Stdio;
-    let mut child = rig()
-        .args(["mock", what, "--pty"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    assert!(line.starts_with("/dev/"), "{what} printed {line:?}");
+    use std::io::Read;
+    let (mut child, path) = crate::util::spawn_announced(
+        rig()
+            .args(["mock", what, "--pty"])
+            .stderr(std::process::Stdio::piped()),
+    );
+    assert!(path.starts_with("/dev/"), "{what} printed {path:?}");
     let pid = libc::pid_t::try_from(child.id()).unwrap();
     // SAFETY: kill(2) on our own child's pid with a valid signal number.
     assert_eq!(unsafe { libc::kill(pid, signal) }, 0);

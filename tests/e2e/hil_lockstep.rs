@@ -3,7 +3,6 @@
 //! samples, recorded as `/wheel/<n>/applied`) against the commands sent, tick for tick, and every
 //! current on the tick it was taken for.
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
 use std::time::Duration;
@@ -12,7 +11,7 @@ use rig_daq::reader::{self, Recording};
 use rig_daq::sample::{Quantity, Sample, Topic};
 
 use crate::hil_cli::file_of;
-use crate::util::{rig, sigterm, wait_with_timeout};
+use crate::util::{rig, sigterm, spawn_announced, wait_with_timeout};
 
 /// Wire speed of the modules and of the host's ports. At 1 Mbaud a `COMMAND` takes 0.12 ms on
 /// the wire and a `SAMPLE` 0.19 ms, so a sample taken midway between two commands is back well
@@ -41,27 +40,21 @@ impl PtyModule {
 
     /// A module that ends on its own after `seconds`.
     fn start_for(id: u8, extra: &[&str], seconds: u32) -> PtyModule {
-        let mut child = rig()
-            .args(["mock", "module", "--pty", "--id", &id.to_string()])
-            .args(["--baud", &BAUD.to_string()])
-            .args([
-                "--sample-after-command-us",
-                &SAMPLE_AFTER_COMMAND_US.to_string(),
-            ])
-            .args(["--seconds", &seconds.to_string(), "--realtime"])
-            .args(extra)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        let path = line.trim().to_string();
+        let (child, path) = spawn_announced(
+            rig()
+                .args(["mock", "module", "--pty", "--id", &id.to_string()])
+                .args(["--baud", &BAUD.to_string()])
+                .args([
+                    "--sample-after-command-us",
+                    &SAMPLE_AFTER_COMMAND_US.to_string(),
+                ])
+                .args(["--seconds", &seconds.to_string(), "--realtime"])
+                .args(extra)
+                .stderr(Stdio::piped()),
+        );
         assert!(
             path.starts_with("/dev/"),
-            "mock module {id} printed {line:?}"
+            "mock module {id} printed {path:?}"
         );
         PtyModule { child, path }
     }

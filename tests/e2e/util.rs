@@ -1,7 +1,8 @@
 //! Running the `rig` binary and waiting on it.
 
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output};
+use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 /// The `rig` binary under test, without the caller's `RIG_LOG`.
@@ -14,6 +15,17 @@ pub fn rig() -> Command {
 /// A path in the repository.
 pub fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
+}
+
+/// Spawn `cmd` (a mock that prints where it serves, then serves) with stdout piped, and return
+/// it with that first line, trimmed. stderr is the caller's to set (it stays piped otherwise).
+pub fn spawn_announced(cmd: &mut Command) -> (Child, String) {
+    let mut child = cmd.stdout(Stdio::piped()).spawn().unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    (child, line.trim().to_string())
 }
 
 /// Run to the end and insist on exit 0, showing both streams otherwise.
