@@ -98,6 +98,7 @@ pub fn updates_of(s: &Snapshot) -> [Update; 3] {
                 .iter()
                 .map(|w| w.simulated_a.unwrap_or(f64::NAN))
                 .collect(),
+            measured_t_s: Vec::new(),
         }),
         Update::Status(Status {
             tick: s.tick,

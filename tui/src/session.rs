@@ -20,6 +20,7 @@ use rig_daq::daemon::{
     TickOutcome,
 };
 use rig_daq::sample::{BodyState, Quantity, Sample};
+use rig_daq::timesync::ClockEstimate;
 use rig_hil::lockstep::{OpenLoop, Replay};
 
 use crate::update::{Chunk, Link, Motors, Status, Timing, Update};
@@ -110,6 +111,11 @@ impl Session {
                 };
                 let _ = opened_tx.send(Ok(tick_loop.recording_maker()));
                 let period_s = config.period.as_secs_f64();
+                let wheel_modules = config
+                    .wheels
+                    .iter()
+                    .map(|w| config.module_of(w).map(|m| m.name.clone()))
+                    .collect();
                 let ticker = Ticker {
                     bench: Bench::new(tick_loop.wheels().len(), open_loop, config.period),
                     tick_loop,
@@ -119,6 +125,7 @@ impl Session {
                     finish: finish_tx,
                     status_every: ((1.0 / STATUS_PER_S / period_s).round() as u64).max(1),
                     chunk: Chunk::default(),
+                    sample_times: SampleTimes::new(wheel_modules),
                     chunks_dropped: 0,
                     marks: 0,
                     acks: Vec::new(),
@@ -226,6 +233,7 @@ struct Ticker {
     finish: Sender<Recording>,
     status_every: u64,
     chunk: Chunk,
+    sample_times: SampleTimes,
     chunks_dropped: u64,
     marks: u64,
     acks: Vec<Ack>,
@@ -384,14 +392,18 @@ impl Ticker {
                 let _ = self.finish.send(r);
             }
         }
+        if cx.index.is_multiple_of(self.status_every) || !self.sample_times.ready {
+            self.sample_times.refresh(&self.tick_loop);
+        }
+        self.sample_times.saw_tick(&cx);
         let c = &mut self.chunk;
         c.ticks.push(cx.index);
         c.t_s.push(cx.t.as_secs_f64());
         for (i, latest) in self.tick_loop.latest().iter().enumerate() {
-            let m = latest
-                .filter(|s| s.tick == cx.index)
-                .map_or(f64::NAN, |s| s.value);
-            c.measured_a.push(m);
+            let this_tick = latest.filter(|s| s.tick == cx.index);
+            c.measured_a.push(this_tick.map_or(f64::NAN, |s| s.value));
+            c.measured_t_s
+                .push(this_tick.map_or(f64::NAN, |s| self.sample_times.of(i, &s)));
             c.simulated_a
                 .push(self.bench.simulated_a.get(i).copied().unwrap_or(f64::NAN));
         }
@@ -433,6 +445,60 @@ impl Ticker {
             motors: self.bench.motors(cx),
             chunks_dropped: self.chunks_dropped,
         }
+    }
+}
+
+/// When each wheel's samples were taken, on the tick times' scale (`TickContext::t`): a module's
+/// sample through its clock estimate (as the analysis places it), any other at its host time.
+struct SampleTimes {
+    /// Per wheel (config order), the module whose clock stamps its samples.
+    modules: Vec<Option<String>>,
+    /// Per wheel, that module's clock estimate, refreshed with each status.
+    clocks: Vec<Option<ClockEstimate>>,
+    /// The clock's time of the loop's first deadline (`t` = 0), s: the least of a tick's wake-up
+    /// time less its `t` so far, so a late wake-up does not move it.
+    epoch_s: f64,
+    /// The clocks were read once.
+    ready: bool,
+}
+
+impl SampleTimes {
+    fn new(modules: Vec<Option<String>>) -> SampleTimes {
+        let clocks = vec![None; modules.len()];
+        SampleTimes {
+            modules,
+            clocks,
+            epoch_s: f64::INFINITY,
+            ready: false,
+        }
+    }
+
+    fn refresh(&mut self, tick_loop: &TickLoop) {
+        let clocks = tick_loop.link_clocks();
+        for (slot, module) in self.clocks.iter_mut().zip(&self.modules) {
+            *slot = module
+                .as_ref()
+                .and_then(|m| clocks.iter().find(|c| &c.0 == m))
+                .map(|c| c.1);
+        }
+        self.ready = true;
+    }
+
+    fn saw_tick(&mut self, cx: &TickContext) {
+        self.epoch_s = self
+            .epoch_s
+            .min(cx.host_time.as_secs_f64() - cx.t.as_secs_f64());
+    }
+
+    /// When wheel `i`'s sample `s` was taken, s on the tick times' scale.
+    fn of(&self, i: usize, s: &Sample) -> f64 {
+        let clock = self.clocks.get(i).copied().flatten();
+        let taken = s
+            .device_time_us
+            .zip(clock)
+            .and_then(|(us, c)| c.host_time_of(us))
+            .unwrap_or(s.host_time);
+        taken.as_secs_f64() - self.epoch_s
     }
 }
 

@@ -19,6 +19,11 @@ pub struct Chunk {
     pub measured_a: Vec<f64>,
     /// Simulated currents, same shape, A.
     pub simulated_a: Vec<f64>,
+    /// When each measured current was taken, same shape, s on `t_s`'s scale: its module's clock
+    /// through the time-sync estimate, else its arrival. A sample belongs to the first tick due
+    /// at or after its arrival, so it was taken up to a tick before that tick's time. Empty: at
+    /// the tick's time (a watched stream's snapshots).
+    pub measured_t_s: Vec<f64>,
 }
 
 impl Chunk {

@@ -203,7 +203,11 @@ impl View {
 
     fn add_chunk(&mut self, c: &Chunk) {
         let n = self.wheels.len();
-        if n == 0 || c.measured_a.len() != c.len() * n || c.simulated_a.len() != c.len() * n {
+        if n == 0
+            || c.measured_a.len() != c.len() * n
+            || c.simulated_a.len() != c.len() * n
+            || !(c.measured_t_s.is_empty() || c.measured_t_s.len() == c.len() * n)
+        {
             return;
         }
         let count_energy = !self.totals_from_stream;
@@ -214,7 +218,17 @@ impl View {
                 if s.is_finite() {
                     w.simulated.push_back((t, s));
                 }
+                // At the time it was taken, in order: a sample is never drawn before the one
+                // it followed (a clock estimate that moved on may say so by microseconds).
+                let taken = c
+                    .measured_t_s
+                    .get(k * n + i)
+                    .copied()
+                    .filter(|x| x.is_finite())
+                    .unwrap_or(t);
+                let taken = w.measured.back().map_or(taken, |p| taken.max(p.0));
                 if m.is_finite() {
+                    let t = taken;
                     w.measured.push_back((t, m));
                     let st = &mut w.stats;
                     st.last_a = Some(m);
@@ -226,7 +240,7 @@ impl View {
                     if count_energy {
                         st.energy_j += self.supply_v * m.abs() * self.period_s;
                     }
-                    let earlier = simulated_at(&w.simulated, t - self.lag_s.unwrap_or(0.0));
+                    let earlier = value_at(&w.simulated, t - self.lag_s.unwrap_or(0.0));
                     if let Some(e) = earlier {
                         w.difference.push_back((t, m - e));
                     }
@@ -283,19 +297,14 @@ impl View {
         let from = newest - LAG_WINDOW_S;
         let mut series: Vec<(Vec<f64>, Vec<f64>)> = Vec::new();
         for w in &self.wheels {
-            // On the simulated current's ticks, the measured current of the same tick (the last
-            // one before it where a sample was lost).
+            // On the simulated current's ticks, the measured current read at that time, linear
+            // between the samples around it (as the analysis resamples it), so a sample counts
+            // at the time it was taken, not at the tick it arrived for.
             let start = w.simulated.partition_point(|p| p.0 < from);
             let mut m = Vec::with_capacity(w.simulated.len() - start);
             let mut s = Vec::with_capacity(m.capacity());
-            let mut j = w.measured.partition_point(|p| p.0 < from);
-            let mut last = None;
             for &(t, sim) in w.simulated.range(start..) {
-                while j < w.measured.len() && w.measured[j].0 <= t + 1e-9 {
-                    last = Some(w.measured[j].1);
-                    j += 1;
-                }
-                if let Some(v) = last {
+                if let Some(v) = value_at(&w.measured, t) {
                     m.push(v);
                     s.push(sim);
                 }
@@ -328,9 +337,9 @@ impl View {
             } = w;
             difference.clear();
             difference.extend(
-                measured.iter().filter_map(|&(t, m)| {
-                    Some((t, m - simulated_at(simulated, t - overall.lag_s)?))
-                }),
+                measured
+                    .iter()
+                    .filter_map(|&(t, m)| Some((t, m - value_at(simulated, t - overall.lag_s)?))),
             );
         }
     }
@@ -403,14 +412,15 @@ impl View {
     }
 }
 
-/// The simulated current at time `t`, linear between its ticks; `None` outside them.
-fn simulated_at(simulated: &VecDeque<(f64, f64)>, t: f64) -> Option<f64> {
-    let i = simulated.partition_point(|p| p.0 < t);
-    let after = simulated.get(i)?;
+/// A current's value at time `t`, linear between its points (t s, A; in time order); `None`
+/// outside them.
+fn value_at(series: &VecDeque<(f64, f64)>, t: f64) -> Option<f64> {
+    let i = series.partition_point(|p| p.0 < t);
+    let after = series.get(i)?;
     if (after.0 - t).abs() < 1e-9 {
         return Some(after.1);
     }
-    let before = simulated.get(i.checked_sub(1)?)?;
+    let before = series.get(i.checked_sub(1)?)?;
     let f = (t - before.0) / (after.0 - before.0);
     Some(before.1 + (after.1 - before.1) * f)
 }
@@ -427,6 +437,7 @@ mod tests {
             t_s: vec![0.0, 0.005],
             measured_a: vec![0.5, -1.0, 0.3, f64::NAN],
             simulated_a: vec![0.4, f64::NAN, 0.2, f64::NAN],
+            measured_t_s: Vec::new(),
         }));
         let w1 = &v.wheels[0].stats;
         assert_eq!(w1.count, 2);
@@ -452,6 +463,7 @@ mod tests {
                 t_s: vec![t],
                 measured_a: vec![1.0],
                 simulated_a: vec![f64::NAN],
+                measured_t_s: Vec::new(),
             }));
         }
         let m = &v.wheels[0].measured;
@@ -485,6 +497,7 @@ mod tests {
                 t_s: vec![t],
                 measured_a: vec![m1, m2],
                 simulated_a: vec![current(t), 0.5 * current(t)],
+                measured_t_s: Vec::new(),
             }));
         }
         let found = v.lag_s.expect("a lag");
@@ -501,6 +514,35 @@ mod tests {
     }
 
     #[test]
+    fn the_live_lag_counts_a_sample_at_the_time_it_was_taken_not_its_tick() {
+        // Each sample is taken 1.6 ms before the tick it arrives for (as a PTY module's are on
+        // the mock rig), and the current lags the model by 7.5 ms. Placed at its tick, the lag
+        // reads 1.6 ms late; at the time it was taken, as the analysis places it, it does not.
+        let (period, lag, early) = (0.005, 0.0075, 0.0016);
+        let found = |with_times: bool| {
+            let mut v = View::new("t", period, 12.0, &[(1, None)]);
+            for k in 0..2400u64 {
+                let t = k as f64 * period;
+                v.apply(Update::Chunk(Chunk {
+                    ticks: vec![k],
+                    t_s: vec![t],
+                    measured_a: vec![current(t - early - lag)],
+                    simulated_a: vec![current(t)],
+                    measured_t_s: if with_times {
+                        vec![t - early]
+                    } else {
+                        Vec::new()
+                    },
+                }));
+            }
+            v.lag_s.expect("a lag")
+        };
+        let (taken, ticked) = (found(true), found(false));
+        assert!((taken - lag).abs() < 0.3e-3, "lag {taken}");
+        assert!((ticked - (lag + early)).abs() < 0.3e-3, "lag {ticked}");
+    }
+
+    #[test]
     fn a_streams_snapshots_are_too_sparse_for_a_lag() {
         let mut v = View::new("t", 0.1, 12.0, &[(1, None)]);
         for k in 0..300u64 {
@@ -510,6 +552,7 @@ mod tests {
                 t_s: vec![t],
                 measured_a: vec![current(t - 0.0075)],
                 simulated_a: vec![current(t)],
+                measured_t_s: Vec::new(),
             }));
         }
         assert_eq!(v.lag_s, None);

@@ -79,6 +79,7 @@ fn fixed_view() -> View {
             t_s: vec![k as f64 * 0.005],
             measured_a: vec![0.3, w2],
             simulated_a: vec![0.25, -0.12],
+            measured_t_s: Vec::new(),
         }));
     }
     v.apply(Update::Status(status(9.995, 1999, 2000)));
@@ -240,6 +241,7 @@ fn four_wheels_fit_80_by_24() {
         t_s: vec![0.0, 0.005],
         measured_a: vec![0.1, 0.2, 0.3, 0.4, 0.1, 0.2, 0.3, 0.4],
         simulated_a: vec![f64::NAN; 8],
+        measured_t_s: Vec::new(),
     }));
     let rows = screen(&v, 80, 24);
     for n in 1..=4 {

@@ -1,7 +1,8 @@
 //! A session on the mock rig in real time, driven as the keys drive it: a recording started
 //! while the loop runs, the profile driven, a mark written and read back from the file at the
 //! tick the screen was told, the recording stopped while the ticks go on, a mark refused when
-//! nothing records, and the screen's updates carrying the measured currents.
+//! nothing records, and the screen's updates carrying the measured currents, each at the time it
+//! was taken.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -141,5 +142,34 @@ fn marks_land_in_the_file_at_their_tick_and_recording_stops_while_the_loop_runs(
     assert!(
         measured > 100,
         "{measured} measured currents reached the screen"
+    );
+    // Each at the time it was taken (its module's clock through the time sync), which is
+    // within the tick before the one it arrived for: not at that tick's time, where the live
+    // lag would read it late.
+    let mut early_ms: Vec<f64> = seen
+        .iter()
+        .filter_map(|u| match u {
+            Update::Chunk(c) => Some(c),
+            _ => None,
+        })
+        .flat_map(|c| {
+            let n = c.measured_a.len() / c.len().max(1);
+            (0..c.measured_a.len())
+                .filter(|&j| c.measured_a[j].is_finite())
+                .map(move |j| (c.t_s[j / n] - c.measured_t_s[j]) * 1e3)
+        })
+        .collect();
+    assert_eq!(early_ms.len(), measured);
+    early_ms.sort_by(f64::total_cmp);
+    let (first, median, last) = (
+        early_ms[0],
+        early_ms[early_ms.len() / 2],
+        early_ms[early_ms.len() - 1],
+    );
+    let period_ms = config.period.as_secs_f64() * 1e3;
+    eprintln!("samples taken before their tick by {first:.3} to {last:.3} ms, median {median:.3}");
+    assert!(
+        first > -0.5 && last < period_ms + 0.5 && median > 0.2,
+        "taken before their tick by {first:.3} to {last:.3} ms, median {median:.3} ms"
     );
 }
