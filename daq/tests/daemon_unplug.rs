@@ -395,10 +395,12 @@ fn drift_is_found_within_20_ppm_in_10_s_of_pty_modules_that_answer_fast_or_slow(
     }
     let fast = estimate("m1");
     // The round trips are the wire's (the idle machine gives about 1 ms, a loaded one 3–5 ms:
-    // a timing figure, not asserted), the slow module's longer by its delay.
+    // a timing figure, not asserted), the slow module's longer by its delay: never shorter than
+    // the delay itself, and on a loaded machine longer than the fast one's by less than all of
+    // it (5.76 against 3.71 ms once, the fast one's replies queued behind its samples).
     let slow = estimate("m2");
     assert!(
-        slow.rtt_min_us >= fast.rtt_min_us + 2500,
+        slow.rtt_min_us >= 3000 && slow.rtt_min_us >= fast.rtt_min_us + 1000,
         "{slow:?} against {fast:?}"
     );
 }
