@@ -656,6 +656,14 @@ fn a_modules_own_assumed_value_is_free_by_default() {
     for name in &free {
         FreeParameter::parse(name).unwrap();
     }
+    // An entry that names its wheel after its values (TOML allows it) is read whole.
+    let late = text.replacen(
+        "name = \"M3\"  # rear left\nidle_current_a = 0.2  # assumed: this module's own\n",
+        "idle_current_a = 0.2  # assumed: this module's own\nname = \"M3\"  # rear left\n",
+        1,
+    );
+    assert_ne!(late, text);
+    assert_eq!(fit::assumed_parameters(&late), free);
 }
 
 #[test]

@@ -179,6 +179,16 @@ impl FreeParameter {
     }
 }
 
+/// The string of a TOML line's value part (`rest` after `=`), without its comment or quotes:
+/// `"M3"  # rear left` is `M3`. What the line-by-line readers here take a wheel's name from.
+fn string_value(rest: &str) -> &str {
+    rest.split('#')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .trim_matches('"')
+}
+
 /// The parameters marked `assumed` in a parameter file's text that a fit may change: the
 /// default `--free` set.
 ///
@@ -186,38 +196,42 @@ impl FreeParameter {
 /// `wheels.<name>.<key>`.
 pub fn assumed_parameters(text: &str) -> Vec<String> {
     let mut section = String::new();
-    let mut wheel = String::new();
     let mut out = Vec::new();
+    // The `[[wheels]]` entry being read: its name (TOML lets it come after the values) and its
+    // assumed own motor keys.
+    let mut wheel: Option<String> = None;
+    let mut own: Vec<String> = Vec::new();
+    fn end_entry(wheel: &mut Option<String>, own: &mut Vec<String>, out: &mut Vec<String>) {
+        if let Some(w) = wheel.take() {
+            out.extend(own.iter().map(|k| format!("wheels.{w}.{k}")));
+        }
+        own.clear();
+    }
     for line in text.lines() {
         let t = line.trim();
         if let Some(s) = t.strip_prefix('[').and_then(|s| s.strip_suffix(']')) {
+            end_entry(&mut wheel, &mut own, &mut out);
             section = s.trim_matches(['[', ']']).to_owned();
-            wheel.clear();
             continue;
         }
-        let Some((key, rest)) = t.split_once('=') else {
+        let Some((key, rest)) = t.split_once('=').filter(|_| !t.starts_with('#')) else {
             continue;
         };
         let key = key.trim();
-        if section == "wheels" && key == "name" {
-            rest.split('#')
-                .next()
-                .unwrap_or("")
-                .trim()
-                .trim_matches('"')
-                .clone_into(&mut wheel);
+        if section == "wheels" {
+            if key == "name" {
+                wheel = Some(string_value(rest).to_owned());
+            } else if rest.contains("# assumed") && FITTABLE_PER_WHEEL.contains(&key) {
+                own.push(key.to_owned());
+            }
             continue;
         }
-        let name = if section == "wheels" {
-            format!("wheels.{wheel}.{key}")
-        } else {
-            format!("{section}.{key}")
-        };
-        let fittable = FITTABLE.iter().any(|f| f.0 == name) || per_wheel(&name).is_some();
-        if rest.contains("# assumed") && fittable {
+        let name = format!("{section}.{key}");
+        if rest.contains("# assumed") && FITTABLE.iter().any(|f| f.0 == name) {
             out.push(name);
         }
     }
+    end_entry(&mut wheel, &mut own, &mut out);
     out
 }
 
@@ -775,13 +789,7 @@ pub fn rewrite_params(text: &str, values: &[FittedValue], note: &str) -> Result<
         let key = key.trim();
         if section == "wheels" {
             if key == "name" {
-                let name = rest
-                    .split('#')
-                    .next()
-                    .unwrap_or("")
-                    .trim()
-                    .trim_matches('"');
-                entry_name = Some(name.to_owned());
+                entry_name = Some(string_value(rest).to_owned());
             }
             entry.push((n, key.to_owned(), rest.to_owned()));
         } else if let Some(line) = rewritten(&format!("{section}.{key}"), key, rest, &mut done) {
