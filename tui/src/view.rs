@@ -218,17 +218,16 @@ impl View {
                 if s.is_finite() {
                     w.simulated.push_back((t, s));
                 }
-                // At the time it was taken, in order: a sample is never drawn before the one
-                // it followed (a clock estimate that moved on may say so by microseconds).
-                let taken = c
-                    .measured_t_s
-                    .get(k * n + i)
-                    .copied()
-                    .filter(|x| x.is_finite())
-                    .unwrap_or(t);
-                let taken = w.measured.back().map_or(taken, |p| taken.max(p.0));
                 if m.is_finite() {
-                    let t = taken;
+                    // At the time it was taken, in order: a sample is never drawn before the
+                    // one it followed (a clock estimate that moved on may say so by µs).
+                    let taken = c
+                        .measured_t_s
+                        .get(k * n + i)
+                        .copied()
+                        .filter(|x| x.is_finite())
+                        .unwrap_or(t);
+                    let t = w.measured.back().map_or(taken, |p| taken.max(p.0));
                     w.measured.push_back((t, m));
                     let st = &mut w.stats;
                     st.last_a = Some(m);
